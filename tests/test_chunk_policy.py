@@ -1,0 +1,197 @@
+"""ChunkPolicy: chunk timing (period, latency L, hold), ports, reproducible sampling, errors."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+
+from unireflex_drake.networks import ACTION_DIM, LEFT_GRIPPER, LEFT_POSE, RIGHT_POSE, MlpChunkBackbone
+from unireflex_drake.systems.chunk_policy import ChunkPolicy
+
+T, H = 8, 3
+
+
+class ClockBackbone:
+    """Chunk step i encodes the observation [t, c] it was sampled from and i; z[:, 2] is random."""
+
+    obs_dim, action_dim, horizon, latent_dim = 2, ACTION_DIM, T, H
+    dtype = torch.float64  # ChunkPolicy feeds observations in this dtype
+
+    def __init__(self, bad=None):
+        self.bad = bad
+
+    def sample_chunk(self, obs, generator):
+        i = torch.arange(T, dtype=obs.dtype)
+        a = torch.zeros(1, T, ACTION_DIM, dtype=obs.dtype)
+        a[0, :, 0], a[0, :, 1], a[0, :, 9] = obs[0, 0], i, obs[0, 1]
+        a[0, :, 10] = -obs[0, 0]
+        z = torch.stack([obs[0, 0].expand(T), i, torch.rand(T, generator=generator, dtype=obs.dtype)], -1)
+        if self.bad == "shape":
+            return a[:, :-1], z[None]
+        if self.bad == "nan":
+            a[0, 2, 3] = float("nan")
+        return a, z[None]
+
+
+class Clock(LeafSystem):
+    """Outputs [t, 7]: a time-varying observation."""
+
+    def __init__(self):
+        super().__init__()
+        self.DeclareVectorOutputPort("y", 2, lambda c, o: o.SetFromVector([c.get_time(), 7.0]),
+                                     {self.time_ticket()})
+
+
+def build(latency, execute_steps=4, seed=0):
+    builder = DiagramBuilder()
+    policy = builder.AddSystem(ChunkPolicy(ClockBackbone(), 0.1, execute_steps, latency, seed))
+    clock = builder.AddSystem(Clock())
+    builder.Connect(clock.get_output_port(), policy.GetInputPort("observation"))
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    sim.Initialize()
+    return policy, sim, diagram.GetSubsystemContext(policy, sim.get_context())
+
+
+def read(policy, ctx):
+    names = ["left.pose_target", "left.gripper_target", "right.pose_target", "z",
+             "step_in_chunk", "chunk_count"]
+    return {n: policy.GetOutputPort(n).Eval(ctx).copy() for n in names}
+
+
+def expected(t, P, L, execute_steps):
+    """(sampling time, step index, chunk count) of the chunk applied at t under Drake semantics:
+    chunk k >= 1 is sampled at k·P, takes effect at a_k = k·P + L and is seen strictly after a_k."""
+    k = 0
+    while t > (k + 1) * P + L + 1e-12:
+        k += 1
+    a_k = 0.0 if k == 0 else k * P + L
+    step = min(math.floor((t - a_k) / 0.1 + 1e-9), T - 1)
+    return k * P, step, k + 1
+
+
+@pytest.mark.parametrize("latency, execute_steps", [(0.1, 4), (0.25, 4), (0.0, 4), (0.0, 6), (0.5, 6)])
+def test_chunks_switch_exactly_at_kP_plus_L(latency, execute_steps):
+    P = 0.1 * execute_steps
+    policy, sim, ctx = build(latency, execute_steps)
+    times = set(np.round(0.005 + 0.01 * np.arange(300), 6))  # never on an action boundary
+    for k in range(1, 5):  # each switch: just before, exactly at, just after
+        a_k = (P + latency) + (k - 1) * P  # the event time as Drake computes it (offset + n·period)
+        times |= {a_k - 1e-6, a_k, a_k + 1e-6}
+    switches = 0
+    for t in sorted(times):
+        sim.AdvanceTo(t)
+        y = read(policy, ctx)
+        t_sample, step, count = expected(t, P, latency, execute_steps)
+        assert y["chunk_count"][0] == count, t
+        assert y["step_in_chunk"][0] == step, t
+        assert y["left.pose_target"][0] == pytest.approx(t_sample, abs=1e-12), t
+        assert y["left.pose_target"][1] == step and y["left.gripper_target"][0] == 7.0
+        assert y["right.pose_target"][0] == pytest.approx(-t_sample, abs=1e-12)
+        z = y["z"].reshape(T, H)  # row-major (T_slow, H)
+        np.testing.assert_allclose(z[:, 0], t_sample, atol=1e-12)
+        np.testing.assert_array_equal(z[:, 1], np.arange(T))
+        switches = count - 1
+    assert switches >= 4  # the switch points above all lie inside the simulated window
+
+
+def test_hold_last_action_when_the_chunk_runs_out():
+    policy, sim, ctx = build(latency=0.5, execute_steps=6)  # P = 0.6: chunk 0 is applied until 1.1
+    sim.AdvanceTo(1.05)
+    y = read(policy, ctx)
+    assert y["chunk_count"][0] == 1 and y["step_in_chunk"][0] == T - 1
+    assert y["left.pose_target"][1] == T - 1
+
+
+def test_sampling_is_reproducible_from_seed_and_chunk_index():
+    def randoms(seed):
+        policy, sim, ctx = build(0.1, seed=seed)
+        out = []
+        for t in [0.01, 0.51, 0.91]:
+            sim.AdvanceTo(t)
+            out.append(policy.GetOutputPort("z").Eval(ctx).reshape(T, H)[:, 2].copy())
+        return np.array(out)
+
+    a, b, c = randoms(3), randoms(3), randoms(4)
+    np.testing.assert_array_equal(a, b)
+    assert not np.allclose(a, c)
+    assert not np.allclose(a[0], a[1]) and not np.allclose(a[1], a[2])  # new generator per chunk
+
+
+def test_ports_and_frozen_mlp_backbone_outputs():
+    torch.manual_seed(0)
+    backbone = MlpChunkBackbone(obs_dim=40, widths=(64,))
+    backbone.train()
+    before = {k: v.clone() for k, v in backbone.state_dict().items()}
+    policy = ChunkPolicy(backbone)
+    assert not backbone.training
+    sizes = {policy.get_output_port(i).get_name(): policy.get_output_port(i).size()
+             for i in range(policy.num_output_ports())}
+    assert sizes == {"left.pose_target": 9, "left.gripper_target": 1, "right.pose_target": 9,
+                     "right.gripper_target": 1, "z": 16 * 256, "step_in_chunk": 1, "chunk_count": 1}
+    assert policy.GetInputPort("observation").size() == 40
+    assert not policy.HasAnyDirectFeedthrough()
+    ctx = policy.CreateDefaultContext()
+    obs = np.linspace(-1, 1, 40)
+    policy.GetInputPort("observation").FixValue(ctx, obs)
+    Simulator(policy, ctx).Initialize()
+    with torch.no_grad():
+        a, z = backbone.sample_chunk(torch.tensor(obs[None], dtype=torch.float32))
+    np.testing.assert_allclose(policy.GetOutputPort("left.pose_target").Eval(ctx), a[0, 0, LEFT_POSE])
+    np.testing.assert_allclose(policy.GetOutputPort("right.pose_target").Eval(ctx), a[0, 0, RIGHT_POSE])
+    np.testing.assert_allclose(policy.GetOutputPort("left.gripper_target").Eval(ctx), a[0, 0, LEFT_GRIPPER])
+    np.testing.assert_allclose(policy.GetOutputPort("z").Eval(ctx), z[0].reshape(-1))
+    for k, v in backbone.state_dict().items():
+        assert torch.equal(v, before[k]), k
+
+
+def test_non_finite_observation_names_port_and_entries():
+    policy = ChunkPolicy(ClockBackbone())
+    ctx = policy.CreateDefaultContext()
+    policy.GetInputPort("observation").FixValue(ctx, [1.0, np.inf])
+    with pytest.raises(RuntimeError, match=r"'observation' has non-finite entries at indices \[1\]"):
+        Simulator(policy, ctx).Initialize()
+
+
+@pytest.mark.parametrize("bad, match", [("shape", r"actions of shape \(1, 7, 20\), expected \(1, 8, 20\)"),
+                                        ("nan", "non-finite actions")])
+def test_bad_backbone_output_raises(bad, match):
+    policy = ChunkPolicy(ClockBackbone(bad=bad))
+    ctx = policy.CreateDefaultContext()
+    policy.GetInputPort("observation").FixValue(ctx, [0.0, 0.0])
+    with pytest.raises(RuntimeError, match=match):
+        Simulator(policy, ctx).Initialize()
+
+
+def test_wrong_size_observation_fix_value_raises():
+    policy = ChunkPolicy(ClockBackbone())
+    with pytest.raises(RuntimeError, match="size=2"):
+        policy.GetInputPort("observation").FixValue(policy.CreateDefaultContext(), np.zeros(3))
+
+
+@pytest.mark.parametrize("horizon, kwargs, match", [
+    (6, dict(execute_steps=7), r"execute_steps must be an integer in \[1, horizon=6\], got 7"),
+    (6, dict(execute_steps=0), r"execute_steps .* got 0"),
+    (8, dict(execute_steps=8, latency=-0.01),
+     r"latency must be in \[0, chunk period = execute_steps·action_period = 0.8\), got -0.01"),
+    (8, dict(execute_steps=8, latency=0.8), r"latency must be in .* got 0.8"),
+    (6, dict(action_period=0.0), "action_period must be finite and > 0, got 0.0"),
+    (6, dict(action_period=float("nan")), "action_period must be finite and > 0, got nan"),
+])
+def test_constructor_validation(horizon, kwargs, match):
+    backbone = ClockBackbone()
+    backbone.horizon = horizon
+    with pytest.raises(ValueError, match=match):
+        ChunkPolicy(backbone, **kwargs)
+
+
+def test_constructor_rejects_non_backbones_and_wrong_action_dim():
+    with pytest.raises(TypeError, match="does not satisfy ChunkBackbone"):
+        ChunkPolicy(object())
+    backbone = ClockBackbone()
+    backbone.action_dim = 14
+    with pytest.raises(ValueError, match="action_dim is 14, expected 20"):
+        ChunkPolicy(backbone)

@@ -1,0 +1,74 @@
+"""Rates, gains and limits of the four UniReflex blocks, as one scenario section."""
+
+
+from dataclasses import dataclass, field
+
+from .systems.contact_gate import ContactGateParams
+from .systems.variable_impedance_controller import VicParams
+
+
+@dataclass
+class ChunkPolicyConfig:
+    """Timing of the slow policy (DESIGN §2)."""
+
+    # Period of one action of the chunk [s] (10 Hz).
+    action_period: float = 0.1
+    # Actions executed before the next chunk is sampled (T_exec ≤ T_slow).
+    execute_steps: int = 8
+    # Inference latency L: a chunk sampled at t takes effect at t + L [s].
+    latency: float = 0.1
+
+    def __post_init__(self):
+        if not self.action_period > 0 or self.execute_steps < 1 or self.latency < 0:
+            raise ValueError(
+                f"controllers.policy needs action_period > 0, execute_steps >= 1, latency >= 0; "
+                f"got {self.action_period}, {self.execute_steps}, {self.latency}")
+
+    @property
+    def chunk_period(self) -> float:
+        return self.action_period * self.execute_steps
+
+
+@dataclass
+class ReflexConfig:
+    """The fast reflex network and its rate."""
+
+    # Period of one GRU step [s] (100 Hz).
+    period: float = 0.01
+    # GRU hidden width.
+    hidden_dim: int = 256
+
+    def __post_init__(self):
+        if not self.period > 0 or self.hidden_dim < 1:
+            raise ValueError(f"controllers.reflex needs period > 0 and hidden_dim >= 1, got "
+                             f"{self.period}, {self.hidden_dim}")
+
+
+@dataclass
+class ControllersConfig:
+    """Everything the diagram's controllers are built from."""
+
+    policy: ChunkPolicyConfig = field(default_factory=ChunkPolicyConfig)
+    reflex: ReflexConfig = field(default_factory=ReflexConfig)
+    gate: ContactGateParams = field(default_factory=ContactGateParams)
+    vic: VicParams = field(default_factory=VicParams)
+
+    def __post_init__(self):
+        for part in (self.policy, self.reflex, self.gate, self.vic):
+            part.__post_init__()
+
+    def check_against(self, station) -> None:
+        """Every period must be a whole number of plant steps, and the latency below a chunk."""
+        step = station.time_step
+        periods = {"controllers.policy.action_period": self.policy.action_period,
+                   "controllers.policy.latency": self.policy.latency,
+                   "controllers.reflex.period": self.reflex.period,
+                   "controllers.gate.period": self.gate.period}
+        for name, value in periods.items():
+            ratio = value / step
+            if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
+                raise ValueError(f"{name} = {value} s is not a multiple of the plant step "
+                                 f"station.time_step = {step} s")
+        if self.policy.latency >= self.policy.chunk_period:
+            raise ValueError(f"controllers.policy.latency = {self.policy.latency} s must be below "
+                             f"the chunk period {self.policy.chunk_period} s")

@@ -1,0 +1,45 @@
+"""Inverse kinematics of one arm's tool centre point by damped least squares (numpy + Drake)."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import Frame, JacobianWrtVariable
+
+from .pose import rotation_error
+
+
+def tcp_pose_error(plant: MultibodyPlant, context, tcp: Frame, X_WT: RigidTransform) -> np.ndarray:
+    """(6,) [rotation error; position error] of the TCP w.r.t. the target X_WT, world frame."""
+    X = tcp.CalcPoseInWorld(context)
+    return np.concatenate([rotation_error(X_WT.rotation().matrix(), X.rotation().matrix()),
+                           X_WT.translation() - X.translation()])
+
+
+def solve_tcp_ik(plant: MultibodyPlant, context, tcp: Frame, X_WT: RigidTransform,
+                 q_seed: np.ndarray, q_posture: np.ndarray | None = None, tol: float = 1e-10,
+                 max_iterations: int = 200, rcond: float = 1e-4) -> np.ndarray:
+    """Joint positions that put `tcp` at X_WT, starting from `q_seed`; the redundancy is spent
+    pulling toward `q_posture` in the Jacobian's null space. Joint limits are respected by
+    clamping; singular directions (relative singular value below `rcond`) are not moved
+    along. Raises RuntimeError (with the residual) when it does not converge."""
+    lower, upper = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+    q = np.clip(np.asarray(q_seed, float).copy(), lower, upper)
+    q_posture = q if q_posture is None else np.asarray(q_posture, float)
+    world = plant.world_frame()
+    err = np.inf
+    for _ in range(max_iterations):
+        plant.SetPositions(context, q)
+        e = tcp_pose_error(plant, context, tcp, X_WT)
+        err = np.linalg.norm(e)
+        if err < tol:
+            return q
+        J = plant.CalcJacobianSpatialVelocity(context, JacobianWrtVariable.kQDot, tcp,
+                                              np.zeros(3), world, world)
+        J_pinv = np.linalg.pinv(J, rcond=rcond)
+        null = np.eye(len(q)) - J_pinv @ J
+        step = J_pinv @ e + 0.1 * null @ (q_posture - q)
+        q = np.clip(q + step, lower, upper)
+    raise RuntimeError(f"TCP inverse kinematics did not converge: residual {err:.3g} > {tol:g} "
+                       f"for target p={X_WT.translation().tolist()}")

@@ -1,0 +1,84 @@
+"""Scenarios: everything one simulated episode depends on, loaded from YAML into dataclasses.
+
+As in Drake's ``examples/hardware_sim``: a ``Scenario`` dataclass (a comment on each field),
+named scenarios in ``scenarios/*.yaml`` loaded with ``pydrake.common.yaml.yaml_load_typed``,
+an optional YAML text override (e.g. ``--override "{seed: 3}"``), and the random seed inside
+the scenario. Unknown keys are errors; every value is checked before any simulation starts.
+"""
+
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pydrake.common.yaml import yaml_load, yaml_load_typed
+
+from .controllers_config import ControllersConfig
+from .station.bimanual_station import StationConfig
+from .tasks.layout import TaskLayout
+from .tasks.wipe_incline import WipeInclineConfig, make_wipe_incline_layout
+from .teleop.config import TeleopConfig
+
+SCENARIO_DIR = Path(__file__).parent / "scenarios"
+TASKS = {"wipe_incline": make_wipe_incline_layout}
+
+
+@dataclass
+class Scenario:
+    """One episode's full configuration."""
+
+    # Seed of every random draw of the episode (layout, sensor noise, policy sampling).
+    seed: int = 0
+    # Task name: one of TASKS.
+    task: str = "wipe_incline"
+    # Simulated duration of a policy rollout [s] (a demonstration lasts as its script).
+    duration: float = 10.0
+    # The cell: plant step, contact model, arm placement, sensor noise.
+    station: StationConfig = field(default_factory=StationConfig)
+    # Task parameters and randomisation ranges.
+    wipe_incline: WipeInclineConfig = field(default_factory=WipeInclineConfig)
+    # The simulated bilateral teleoperation that produces demonstrations and labels.
+    teleop: TeleopConfig = field(default_factory=TeleopConfig)
+    # Rates, gains and limits of ChunkPolicy, GruReflex, ContactGate and the VIC.
+    controllers: ControllersConfig = field(default_factory=ControllersConfig)
+
+    def validate(self):
+        """Re-checks every field (YAML loading sets fields after construction)."""
+        if self.task not in TASKS:
+            raise ValueError(f"scenario.task must be one of {sorted(TASKS)}, got {self.task!r}")
+        if not self.duration > 0:
+            raise ValueError(f"scenario.duration must be > 0 s, got {self.duration}")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"scenario.seed must be a non-negative integer, got {self.seed!r}")
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if dataclasses.is_dataclass(value):
+                value.__post_init__()
+        self.controllers.check_against(self.station)
+        return self
+
+
+def load_scenario(name: str = "wipe_incline_demo", filename: str | Path | None = None,
+                  override: str | None = None) -> Scenario:
+    """Loads scenario `name` from `filename` (default: the package's ``scenarios/`` file that
+    defines it), applies the YAML text `override` on top, and validates the result."""
+    if filename is None:
+        candidates = [p for p in sorted(SCENARIO_DIR.glob("*.yaml"))
+                      if name in (yaml_load(filename=str(p)) or {})]
+        if not candidates:
+            known = sorted(k for p in SCENARIO_DIR.glob("*.yaml")
+                           for k in yaml_load(filename=str(p)) or {})
+            raise KeyError(f"no scenario named {name!r}; the package defines {known}")
+        filename = candidates[0]
+    scenario = yaml_load_typed(schema=Scenario, filename=str(filename), child_name=name,
+                               defaults=Scenario())
+    if override:
+        scenario = yaml_load_typed(schema=Scenario, data=override, defaults=scenario)
+    return scenario.validate()
+
+
+def make_task_layout(scenario: Scenario) -> TaskLayout:
+    """The task layout drawn from the scenario's seed (the same seed gives the same layout)."""
+    rng = np.random.default_rng([scenario.seed, 0])
+    return TASKS[scenario.task](getattr(scenario, scenario.task), rng)

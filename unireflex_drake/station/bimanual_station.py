@@ -1,0 +1,239 @@
+"""The simulated bimanual cell: two Panda arms with hands, a table and one task's objects."""
+
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
+from pydrake.math import RigidTransform
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+from pydrake.multibody.tree import PdControllerGains
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import Adder, Gain, Multiplexer, RandomSource
+from pydrake.common import RandomDistribution
+
+from ..kinematics import solve_tcp_ik
+from ..models.arm_plant import add_arm_with_hand, make_arm_control_plant
+from ..models.hand import HAND_COM, HAND_MASS, TCP_OFFSET
+from ..models.panda import READY_POSITIONS
+from ..models.sdf import ContactMaterial, box_collision_sdf, box_visual_sdf, model_sdf
+from ..tasks.layout import TaskLayout
+from .arm_sensors import ArmSensors
+from .object_keypoints import ObjectKeypoints
+
+ARMS = ("left", "right")
+
+
+@dataclass
+class StationConfig:
+    """Plant, cell and sensor parameters (the task's objects come from its TaskLayout)."""
+
+    # Discrete MultibodyPlant step [s] and contact modelling (SAP is required for the grasps).
+    time_step: float = 0.001
+    contact_model: str = "hydroelastic_with_fallback"
+    discrete_contact_approximation: str = "sap"
+    # Arm bases at (0, ±arm_base_y, 0), facing +x: left at +y, right at −y [m].
+    arm_base_y: float = 0.35
+    # Std of the Gaussian noise on every keypoint coordinate [m] and its resampling period [s].
+    keypoint_noise_std: float = 0.003
+    keypoint_noise_period: float = 0.01
+    # Gains of the plant-internal joint PD (used when a `{arm}.desired_state` port is
+    # connected — the teleoperation slave; disarmed when unconnected) [N m/rad], [N m s/rad].
+    pd_stiffness: list[float] = field(default_factory=lambda: [1500.0] * 4 + [400.0] * 3)
+    pd_damping: list[float] = field(default_factory=lambda: [60.0] * 4 + [12.0] * 3)
+
+    def __post_init__(self):
+        if not self.time_step > 0:
+            raise ValueError(f"station.time_step must be > 0 s, got {self.time_step}")
+        if self.discrete_contact_approximation != "sap":
+            raise ValueError("station.discrete_contact_approximation must be 'sap' (weld "
+                             f"constraints need SAP), got {self.discrete_contact_approximation!r}")
+        if self.keypoint_noise_std < 0 or not self.keypoint_noise_period > 0:
+            raise ValueError(f"station.keypoint_noise_std must be >= 0 and keypoint_noise_period "
+                             f"> 0, got {self.keypoint_noise_std}, {self.keypoint_noise_period}")
+        for name in ("pd_stiffness", "pd_damping"):
+            v = getattr(self, name)
+            if len(v) != 7 or min(v) < 0:
+                raise ValueError(f"station.{name} must be 7 non-negative gains, got {v}")
+
+
+def arm_base_pose(cfg: StationConfig, arm: str) -> RigidTransform:
+    """World pose of an arm's base (link 0)."""
+    return RigidTransform([0.0, cfg.arm_base_y if arm == "left" else -cfg.arm_base_y, 0.0])
+
+
+def _table_sdf() -> str:
+    size, center = (1.4, 1.6, 0.05), (0.3, 0.0, -0.025)  # top face at z = 0
+    body = (box_visual_sdf("top", size, center, (0.55, 0.45, 0.35, 1))
+            + box_collision_sdf("top", size, center, ContactMaterial(compliant=False)))
+    return model_sdf("table", "table", body)
+
+
+class BimanualStation(Diagram):
+    """Two arms, hands, table and task objects, with sensors; every port exported by name.
+
+    .. pydrake_system::
+
+        name: BimanualStation
+        input_ports:
+        - left.actuation
+        - left.desired_state
+        - right.actuation
+        - right.desired_state
+        output_ports:
+        - left.state
+        - left.wrench
+        - left.wrench_raw
+        - left.tcp_pose
+        - left.tcp_velocity
+        - right.state
+        - right.wrench
+        - right.wrench_raw
+        - right.tcp_pose
+        - right.tcp_velocity
+        - keypoints
+        - keypoints_true
+        - observation
+        - body_poses
+        - contact_results
+        - query_object
+
+    ``{arm}.actuation`` (7) are joint torques. ``{arm}.desired_state`` (14) drives the plant's
+    implicit joint PD (``StationConfig.pd_*``); leave it unconnected for torque control.
+    ``{arm}.state`` is (14,) ``[q; v]``. Wrenches and TCP signals: see ``ArmSensors``.
+    ``observation`` = ``[keypoints (3K), left.tcp_pose (9), right.tcp_pose (9)]`` — what a
+    vision-only slow policy sees (no force).
+
+    Grasps are SAP weld constraints (see ``models/hand.py``). A new Context has every
+    constraint active: call ``initialize_grasps(context)`` before simulating, then
+    ``set_grasp`` to switch one at run time.
+    """
+
+    def __init__(self, config: StationConfig, layout: TaskLayout):
+        super().__init__()
+        self.config, self.layout = config, layout
+        builder = DiagramBuilder()
+        plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(
+            time_step=config.time_step, contact_model=config.contact_model,
+            discrete_contact_approximation=config.discrete_contact_approximation), builder)
+        self.plant = plant
+        parser = Parser(plant)
+        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(
+            "table", parser.AddModelsFromString(_table_sdf(), "sdf")[0]))
+        self.arm_instances, self.hand_bodies, wrists = {}, {}, {}
+        for arm in ARMS:
+            arm_instance, hand_instance, wrists[arm] = add_arm_with_hand(
+                plant, arm, arm_base_pose(config, arm))
+            self.arm_instances[arm] = arm_instance
+            self.hand_bodies[arm] = plant.GetBodyByName("hand", hand_instance)
+        objects = {o.name: plant.GetBodyByName(o.name, parser.AddModelsFromString(o.sdf, "sdf")[0])
+                   for o in layout.objects}
+        self.object_bodies = objects
+        self._grasp_ids = {}
+        X_HandTcp = RigidTransform([0.0, 0.0, TCP_OFFSET])
+        for g in layout.grasps:
+            self._grasp_ids[(g.arm, g.object_name)] = (plant.AddWeldConstraint(
+                self.hand_bodies[g.arm], X_HandTcp @ g.X_TcpObject, objects[g.object_name],
+                RigidTransform()), g.active_at_start)
+        plant.Finalize()
+        self._set_pd_gains(config)
+        self._set_initial_state(layout)
+        self._filter_grasp_collisions(scene_graph, layout)
+
+        sensors = {}
+        for arm in ARMS:
+            s = builder.AddNamedSystem(f"{arm}_sensors", ArmSensors(
+                self.hand_bodies[arm].index(), wrists[arm].index(), [0, 0, TCP_OFFSET],
+                HAND_MASS, HAND_COM, name=f"{arm}_sensors"))
+            builder.Connect(plant.get_body_poses_output_port(), s.GetInputPort("body_poses"))
+            builder.Connect(plant.get_body_spatial_velocities_output_port(),
+                            s.GetInputPort("body_spatial_velocities"))
+            builder.Connect(plant.get_reaction_forces_output_port(),
+                            s.GetInputPort("reaction_forces"))
+            sensors[arm] = s
+            instance = self.arm_instances[arm]
+            builder.ExportInput(plant.get_actuation_input_port(instance), f"{arm}.actuation")
+            builder.ExportInput(plant.get_desired_state_input_port(instance), f"{arm}.desired_state")
+            builder.ExportOutput(plant.get_state_output_port(instance), f"{arm}.state")
+            for port in ("wrench", "wrench_raw", "tcp_pose", "tcp_velocity"):
+                builder.ExportOutput(s.GetOutputPort(port), f"{arm}.{port}")
+
+        keypoints = builder.AddNamedSystem("object_keypoints", ObjectKeypoints(
+            [objects[k.object_name].index() for k in layout.keypoints],
+            [k.p_O for k in layout.keypoints]))
+        builder.Connect(plant.get_body_poses_output_port(), keypoints.get_input_port())
+        n_kp = 3 * len(layout.keypoints)
+        noise = builder.AddNamedSystem("keypoint_noise", RandomSource(
+            RandomDistribution.kGaussian, n_kp, config.keypoint_noise_period))
+        noise_gain = builder.AddNamedSystem("keypoint_noise_std", Gain(config.keypoint_noise_std, n_kp))
+        noisy = builder.AddNamedSystem("noisy_keypoints", Adder(2, n_kp))
+        builder.Connect(noise.get_output_port(), noise_gain.get_input_port())
+        builder.Connect(noise_gain.get_output_port(), noisy.get_input_port(1))
+        builder.Connect(keypoints.get_output_port(), noisy.get_input_port(0))
+        observation = builder.AddNamedSystem("observation", Multiplexer([n_kp, 9, 9]))
+        builder.Connect(noisy.get_output_port(), observation.get_input_port(0))
+        builder.Connect(sensors["left"].GetOutputPort("tcp_pose"), observation.get_input_port(1))
+        builder.Connect(sensors["right"].GetOutputPort("tcp_pose"), observation.get_input_port(2))
+        builder.ExportOutput(noisy.get_output_port(), "keypoints")
+        builder.ExportOutput(keypoints.get_output_port(), "keypoints_true")
+        builder.ExportOutput(observation.get_output_port(), "observation")
+        builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
+        builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
+        builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
+        builder.BuildInto(self)
+        self.set_name("station")
+        self.observation_size = n_kp + 18
+
+    def _set_pd_gains(self, config: StationConfig):
+        for arm in ARMS:
+            for j, index in enumerate(self.plant.GetJointActuatorIndices(self.arm_instances[arm])):
+                self.plant.get_joint_actuator(index).set_controller_gains(
+                    PdControllerGains(p=config.pd_stiffness[j], d=config.pd_damping[j]))
+
+    def _set_initial_state(self, layout: TaskLayout):
+        """Default positions: objects at their layout poses, arms by IK at their start TCP."""
+        for o in layout.objects:
+            self.plant.SetDefaultFloatingBaseBodyPose(self.object_bodies[o.name], o.X_WO)
+        self.initial_positions = {}
+        for arm in ARMS:
+            arm_plant, tcp = make_arm_control_plant(arm_base_pose(self.config, arm))
+            q = solve_tcp_ik(arm_plant, arm_plant.CreateDefaultContext(), tcp,
+                             layout.initial_tcp_poses[arm], READY_POSITIONS, READY_POSITIONS)
+            self.plant.SetDefaultPositions(self.arm_instances[arm], q)
+            self.initial_positions[arm] = q
+
+    def _filter_grasp_collisions(self, scene_graph, layout: TaskLayout):
+        """A hand never collides with an object it is meant to grasp (the fingers hold it)."""
+        manager = scene_graph.collision_filter_manager()
+        for g in layout.grasps:
+            manager.Apply(CollisionFilterDeclaration().ExcludeBetween(
+                GeometrySet(self.plant.GetCollisionGeometriesForBody(self.hand_bodies[g.arm])),
+                GeometrySet(self.plant.GetCollisionGeometriesForBody(
+                    self.object_bodies[g.object_name]))))
+
+    def _plant_context(self, context):
+        return self.plant.GetMyMutableContextFromRoot(context)
+
+    def initialize_grasps(self, root_context):
+        """Sets every grasp to its layout's start status (`root_context`: of the whole diagram)."""
+        for (arm, name), (_, active) in self._grasp_ids.items():
+            self.set_grasp(root_context, arm, name, active)
+
+    def set_grasp(self, context, arm: str, object_name: str, active: bool):
+        """Closes (True) or opens (False) `arm`'s grasp of `object_name` in this context."""
+        if (arm, object_name) not in self._grasp_ids:
+            raise KeyError(f"no grasp of {object_name!r} by the {arm} arm; the layout has "
+                           f"{sorted(self._grasp_ids)}")
+        self.plant.SetConstraintActiveStatus(
+            self._plant_context(context), self._grasp_ids[(arm, object_name)][0], bool(active))
+
+    def is_grasped(self, context, arm: str, object_name: str) -> bool:
+        return self.plant.GetConstraintActiveStatus(
+            self._plant_context(context), self._grasp_ids[(arm, object_name)][0])
+
+
+def MakeBimanualStation(scenario) -> BimanualStation:
+    """Builds the station of `scenario` (a ``Scenario``): samples its task layout from its seed."""
+    from ..scenario import make_task_layout  # the scenario module knows every task
+    return BimanualStation(scenario.station, make_task_layout(scenario))

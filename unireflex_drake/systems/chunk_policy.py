@@ -1,0 +1,194 @@
+"""The frozen slow policy as a Drake system: samples action chunks at the chunk rate, with latency."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
+
+from unireflex_drake.networks.chunk_backbone import (
+    ACTION_DIM, LEFT_GRIPPER, LEFT_POSE, RIGHT_GRIPPER, RIGHT_POSE, ChunkBackbone)
+
+_EPS = 1e-9  # guards floor() against round-off when t - t_active is a whole number of periods
+_T_ACTIVE, _CHUNK_COUNT, _SAMPLES = 0, 1, 2  # entries of the "meta" discrete state group
+
+
+def _torch_dtype(backbone) -> torch.dtype:
+    """The observation dtype: backbone.dtype if declared, else its first parameter's, else float32."""
+    if isinstance(getattr(backbone, "dtype", None), torch.dtype):
+        return backbone.dtype
+    params = list(backbone.parameters()) if isinstance(backbone, torch.nn.Module) else []
+    return params[0].dtype if params else torch.float32
+
+
+def _generator(seed: int, chunk_index: int) -> torch.Generator:
+    """A generator seeded from (seed, chunk index), so each chunk's sample is reproducible."""
+    state = np.random.SeedSequence([seed, chunk_index]).generate_state(2)
+    return torch.Generator().manual_seed(int(state[0]) << 31 ^ int(state[1]))
+
+
+class ChunkPolicy(LeafSystem):
+    """Wraps a frozen ``ChunkBackbone``; holds the active chunk and its latent z as discrete state.
+
+    .. pydrake_system::
+
+        name: ChunkPolicy
+        input_ports:
+        - observation
+        output_ports:
+        - left.pose_target
+        - left.gripper_target
+        - right.pose_target
+        - right.gripper_target
+        - z
+        - step_in_chunk
+        - chunk_count
+
+    Sizes: observation (obs_dim), pose targets (9), gripper targets (1), z (T_slow·H, row-major
+    from (T_slow, H)), step_in_chunk (1), chunk_count (1).
+
+    Timing, with chunk period P = execute_steps·action_period and latency L:
+
+    - initialization: the first chunk is sampled from the initial observation and is active from
+      the initial time (chunk_count = 1).
+    - at t = k·P (k ≥ 1) a chunk is sampled from the observation into a *pending* slot; at
+      t = k·P + L it becomes active (t_active recorded, chunk_count incremented). Under Drake's
+      semantics the new value is seen by events strictly after that time.
+    - L == 0: the sampling event writes straight into the active slot. (Drake's events at one time
+      all read the pre-update state, so a separate promotion at k·P would only see the pending
+      chunk one period later.)
+    - the applied action is index floor((t − t_active)/action_period + 1e-9): counted from the
+      activation, so no action is skipped for the latency. It is held at T_slow − 1 when the chunk
+      runs out, which only the first chunk can do (active for P + L) when
+      execute_steps + L/action_period > T_slow.
+
+    Before initialization every output is zero and chunk_count is 0. The backbone is put in eval
+    mode and called under ``torch.inference_mode`` with a (1, obs_dim) tensor of ``backbone.dtype``
+    if declared, else its parameters' dtype, else float32; it must keep no changing state itself.
+    """
+
+    def __init__(self, backbone: ChunkBackbone, action_period: float = 0.1, execute_steps: int = 8,
+                 latency: float = 0.1, seed: int = 0):
+        super().__init__()
+        if not isinstance(backbone, ChunkBackbone):
+            raise TypeError(f"backbone {type(backbone).__name__} does not satisfy ChunkBackbone")
+        T, A, H = int(backbone.horizon), int(backbone.action_dim), int(backbone.latent_dim)
+        if A != ACTION_DIM:
+            raise ValueError(f"backbone.action_dim is {A}, expected {ACTION_DIM} (see chunk_backbone.py)")
+        if not (np.isfinite(action_period) and action_period > 0):
+            raise ValueError(f"action_period must be finite and > 0, got {action_period}")
+        if not (int(execute_steps) == execute_steps and 1 <= execute_steps <= T):
+            raise ValueError(f"execute_steps must be an integer in [1, horizon={T}], got {execute_steps}")
+        chunk_period = int(execute_steps) * float(action_period)
+        if not (np.isfinite(latency) and 0 <= latency < chunk_period):
+            raise ValueError(f"latency must be in [0, chunk period = execute_steps·action_period = "
+                             f"{chunk_period:g}), got {latency}")
+        self.set_name("chunk_policy")
+        if isinstance(backbone, torch.nn.Module):
+            backbone.eval()
+        self._backbone = backbone
+        self._T, self._A, self._H, self._obs_dim = T, A, H, int(backbone.obs_dim)
+        self._dtype = _torch_dtype(backbone)
+        self._action_period, self._latency, self._seed = float(action_period), float(latency), int(seed)
+        self.chunk_period = chunk_period
+
+        self._active = self.DeclareDiscreteState(T * A)  # (T·A,) row-major chunk
+        self._pending = self.DeclareDiscreteState(T * A)
+        self._z_active = self.DeclareDiscreteState(T * H)  # (T·H,) row-major z
+        self._z_pending = self.DeclareDiscreteState(T * H)
+        self._meta = self.DeclareDiscreteState(3)  # [t_active, chunk_count, samples taken]
+        self._obs_port = self.DeclareVectorInputPort("observation", self._obs_dim)
+
+        tickets = {self.time_ticket(), self.discrete_state_ticket(self._active),
+                   self.discrete_state_ticket(self._meta)}
+        for name, sl in [("left.pose_target", LEFT_POSE), ("left.gripper_target", LEFT_GRIPPER),
+                         ("right.pose_target", RIGHT_POSE), ("right.gripper_target", RIGHT_GRIPPER)]:
+            self.DeclareVectorOutputPort(name, sl.stop - sl.start,
+                                         lambda c, out, sl=sl: out.SetFromVector(self._action(c)[sl]),
+                                         tickets)
+        self.DeclareVectorOutputPort(
+            "z", T * H, lambda c, out: out.SetFromVector(c.get_discrete_state(self._z_active).value()),
+            {self.discrete_state_ticket(self._z_active)})
+        self.DeclareVectorOutputPort(
+            "step_in_chunk", 1, lambda c, out: out.SetAtIndex(0, self._index(c)),
+            {self.time_ticket(), self.discrete_state_ticket(self._meta)})
+        self.DeclareVectorOutputPort(
+            "chunk_count", 1,
+            lambda c, out: out.SetAtIndex(0, c.get_discrete_state(self._meta).value()[_CHUNK_COUNT]),
+            {self.discrete_state_ticket(self._meta)})
+
+        self.DeclareInitializationDiscreteUpdateEvent(self._on_initialize)
+        if self._latency == 0:
+            self.DeclarePeriodicDiscreteUpdateEvent(chunk_period, chunk_period, self._on_sample_active)
+        else:
+            self.DeclarePeriodicDiscreteUpdateEvent(chunk_period, chunk_period, self._on_sample_pending)
+            self.DeclarePeriodicDiscreteUpdateEvent(chunk_period, chunk_period + self._latency,
+                                                    self._on_promote)
+
+    # ---- outputs ------------------------------------------------------------------------------
+    def _index(self, context: Context) -> int:
+        t_active = context.get_discrete_state(self._meta).value()[_T_ACTIVE]
+        k = int(np.floor((context.get_time() - t_active) / self._action_period + _EPS))
+        return min(max(k, 0), self._T - 1)
+
+    def _action(self, context: Context) -> np.ndarray:
+        """(A,) action of the active chunk applied now."""
+        k = self._index(context)
+        return context.get_discrete_state(self._active).value()[k * self._A:(k + 1) * self._A]
+
+    # ---- sampling -----------------------------------------------------------------------------
+    def _sample(self, context: Context, index: int) -> tuple[np.ndarray, np.ndarray]:
+        """Chunk number ``index`` from the current observation -> (chunk (T·A,), z (T·H,))."""
+        obs = self._obs_port.Eval(context)
+        bad = np.flatnonzero(~np.isfinite(obs))
+        if bad.size:
+            raise RuntimeError(f"{self.get_name()}: input port 'observation' has non-finite entries "
+                               f"at indices {bad.tolist()}: {obs[bad].tolist()} (t={context.get_time()})")
+        with torch.inference_mode():
+            obs_t = torch.as_tensor(obs, dtype=self._dtype).unsqueeze(0)  # (1, obs_dim)
+            actions, z = self._backbone.sample_chunk(obs_t, _generator(self._seed, index))
+        for name, x, shape in [("actions", actions, (1, self._T, self._A)),
+                               ("z", z, (1, self._T, self._H))]:
+            if tuple(x.shape) != shape:
+                raise RuntimeError(f"backbone returned {name} of shape {tuple(x.shape)}, expected {shape}")
+        actions = actions.detach().to(torch.float64).numpy().reshape(-1)  # (T·A,)
+        z = z.detach().to(torch.float64).numpy().reshape(-1)  # (T·H,)
+        for name, x in [("actions", actions), ("z", z)]:
+            if not np.isfinite(x).all():
+                raise RuntimeError(f"backbone returned non-finite {name} for chunk {index} "
+                                   f"(t={context.get_time()})")
+        return actions, z
+
+    def _activate(self, context: Context, state: DiscreteValues, chunk: np.ndarray, z: np.ndarray):
+        state.set_value(self._active, chunk)
+        state.set_value(self._z_active, z)
+        meta = state.get_mutable_vector(self._meta)
+        meta.SetAtIndex(_T_ACTIVE, context.get_time())
+        meta.SetAtIndex(_CHUNK_COUNT, context.get_discrete_state(self._meta).value()[_CHUNK_COUNT] + 1)
+
+    def _samples_taken(self, context: Context) -> int:
+        return int(context.get_discrete_state(self._meta).value()[_SAMPLES])
+
+    def _on_initialize(self, context: Context, state: DiscreteValues):
+        chunk, z = self._sample(context, 0)
+        state.set_value(self._active, chunk)
+        state.set_value(self._z_active, z)
+        state.get_mutable_vector(self._meta).SetFromVector([context.get_time(), 1.0, 1.0])
+
+    def _on_sample_active(self, context: Context, state: DiscreteValues):
+        index = self._samples_taken(context)
+        chunk, z = self._sample(context, index)
+        self._activate(context, state, chunk, z)
+        state.get_mutable_vector(self._meta).SetAtIndex(_SAMPLES, index + 1)
+
+    def _on_sample_pending(self, context: Context, state: DiscreteValues):
+        index = self._samples_taken(context)
+        chunk, z = self._sample(context, index)
+        state.set_value(self._pending, chunk)
+        state.set_value(self._z_pending, z)
+        state.get_mutable_vector(self._meta).SetAtIndex(_SAMPLES, index + 1)
+
+    def _on_promote(self, context: Context, state: DiscreteValues):
+        xd = context.get_discrete_state()
+        self._activate(context, state, xd.get_vector(self._pending).value(),
+                       xd.get_vector(self._z_pending).value())

@@ -1,0 +1,225 @@
+"""Contact-triggered phase gate (paper §"Contact-Triggered Phase Gating").
+
+Phase I (g = 0) tracks the frozen policy's pose chunk; Phase II (g = 1) regulates ``F_ref`` with the
+stiffness implied by ``Φ_K``. ``ContactGate`` decides which phase we are in from the wrist wrench and
+blends between them without a step in commanded torque:
+
+    detection signal   r_k = ‖diag(w) · f_k‖                     f_k: force part of the wrench
+    low-pass           y_k = y_{k-1} + α (r_k − y_{k-1}),   α = 1 − exp(−period / τ)   (α = 1 if τ = 0)
+    hysteresis         candidate "on"  while out of contact:  y_k > force_on
+                       candidate "off" while in contact:      y_k < force_off
+    debounce           the flag flips once the candidate has held at every update over the last
+                       ``debounce_on`` (``debounce_off``) seconds, ends included; any miss restarts it
+    ramp               s_k = s_{k-1} moved toward the flag c_k by at most period / ramp_time
+    gate               g_k = smoothstep(s_k) = 3 s_k² − 2 s_k³
+
+Slope bound: smoothstep has |dg/ds| = 6 s (1 − s) ≤ 1.5, so for every update
+``|Δg| ≤ 1.5 · |Δs| ≤ 1.5 · period / ramp_time`` (0.0075 per update at the defaults, attained
+only at s = 1/2). g is C¹ in s and stays in [0, 1] because s does.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
+
+# Layout of the single discrete-state group (one vector so one update writes it atomically).
+FILTERED_FORCE = 0  # y: low-pass filtered detection signal [N]
+IN_CONTACT = 1  # c: debounced contact flag, exactly 0.0 or 1.0
+DEBOUNCE_TIMER = 2  # n·period: how long the pending flip's candidate condition has held [s]
+RAMP_PHASE = 3  # s ∈ [0, 1]: ramp phase, g = smoothstep(s)
+STATE_SIZE = 4
+
+WRENCH_SIZE = 6  # Drake spatial-force order [τ(3); f(3)]
+FORCE = slice(3, 6)
+
+
+def smoothstep(s: float) -> float:
+    """3s² − 2s³ on [0, 1]: C¹, zero slope at both ends, max slope 1.5 at s = 0.5."""
+    return s * s * (3.0 - 2.0 * s)
+
+
+@dataclasses.dataclass
+class ContactGateParams:
+    """Parameters of :class:`ContactGate`; validated on construction and again by the gate
+    (``yaml_load_typed`` assigns fields after construction)."""
+
+    # Update period of the gate [s]; the plant runs at 1 kHz by default (DESIGN §2).
+    period: float = 0.001
+    # Weights (w_x, w_y, w_z) on the world-frame force components; detection signal = ‖diag(w)·f‖.
+    # Use e.g. (0, 0, 1) to detect contact only along the task-relevant (surface-normal) axis.
+    axis_weights: list[float] = dataclasses.field(default_factory=lambda: [1.0, 1.0, 1.0])
+    # Detection signal above which contact becomes a candidate [N].
+    force_on: float = 5.0
+    # Detection signal below which release becomes a candidate [N]; 0 < force_off < force_on.
+    force_off: float = 2.5
+    # The signal must stay above force_on this long before contact is declared [s]; 0 = at once.
+    debounce_on: float = 0.02
+    # The signal must stay below force_off this long before release is declared [s]; 0 = at once.
+    debounce_off: float = 0.05
+    # Time for g to ramp 0 → 1 (and 1 → 0) [s]; at least one period so g never steps.
+    ramp_time: float = 0.2
+    # Time constant of the first-order low-pass on the detection signal [s]; 0 = no filter.
+    filter_time_constant: float = 0.005
+
+    def __post_init__(self):
+        for name in ("period", "force_on", "force_off", "debounce_on", "debounce_off", "ramp_time",
+                     "filter_time_constant"):
+            setattr(self, name, _as_finite_float(name, getattr(self, name)))
+        self.axis_weights = list(_as_weights(self.axis_weights))
+        if not self.period > 0.0:
+            raise ValueError(f"ContactGateParams.period={self.period!r} must be > 0 s")
+        if not self.force_on > 0.0:
+            raise ValueError(f"ContactGateParams.force_on={self.force_on!r} must be > 0 N")
+        if not 0.0 < self.force_off < self.force_on:
+            raise ValueError(
+                f"ContactGateParams.force_off={self.force_off!r} must lie in (0, force_on) ="
+                f" (0, {self.force_on!r}) N so that the hysteresis band is non-empty")
+        for name in ("debounce_on", "debounce_off", "filter_time_constant"):
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"ContactGateParams.{name}={getattr(self, name)!r} must be >= 0 s")
+        if not self.ramp_time >= self.period:
+            raise ValueError(
+                f"ContactGateParams.ramp_time={self.ramp_time!r} must be >= period={self.period!r} s"
+                " (a shorter ramp would step g in one update)")
+
+    @property
+    def max_gate_step(self) -> float:
+        """Bound on |Δg| per update: 1.5 · period / ramp_time."""
+        return 1.5 * self.period / self.ramp_time
+
+
+def _as_finite_float(name: str, value) -> float:
+    if isinstance(value, bool):
+        raise ValueError(f"ContactGateParams.{name}={value!r} must be a finite number, not a bool")
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"ContactGateParams.{name}={value!r} must be a finite number") from None
+    if not math.isfinite(x):
+        raise ValueError(f"ContactGateParams.{name}={value!r} must be a finite number")
+    return x
+
+
+def _as_weights(value) -> tuple[float, float, float]:
+    expected = f"ContactGateParams.axis_weights={value!r} must be 3 finite weights >= 0, not all zero"
+    try:
+        w = tuple(float(v) for v in value if not isinstance(v, bool))
+    except (TypeError, ValueError):
+        raise ValueError(expected) from None
+    if len(w) != 3 or not all(math.isfinite(x) and x >= 0.0 for x in w) or max(w) <= 0.0:
+        raise ValueError(expected)
+    return w
+
+
+class ContactGate(LeafSystem):
+    """Contact detection from the wrist wrench (hysteresis + debounce) and a slope-bounded gate.
+
+    .. pydrake_system::
+
+        name: contact_gate
+        input_ports:
+        - wrench
+        output_ports:
+        - gate
+        - in_contact
+        - filtered_force
+
+    - ``wrench`` (6): wrist wrench in the world frame, Drake spatial-force order [τ(3); f(3)], tool
+      gravity already removed. Only the force part is used.
+    - ``gate`` (1): g ∈ [0, 1]; 0 = Phase I (pose tracking), 1 = Phase II (force regulation).
+    - ``in_contact`` (1): debounced contact flag, 0.0 or 1.0.
+    - ``filtered_force`` (1): the low-pass filtered detection signal y [N].
+
+    A periodic discrete update at ``params.period`` (offset 0) reads ``wrench`` and advances the
+    state (filtered force, contact flag, debounce timer, ramp phase s); the outputs only read the
+    state, so there is no direct feedthrough and a contact seen at update k shows at the outputs
+    from time k·period on. The algorithm and the bound |Δg| ≤ 1.5·period/ramp_time per update are
+    in the module docstring. At the default parameters a step in force above ``force_on`` is
+    declared contact ``debounce_on`` (+ the filter's crossing time) later, and g reaches 1 a further
+    ``ramp_time − period`` after that (s already moves in the update that declares contact).
+
+    A non-finite wrench raises RuntimeError naming the port, the values and the time.
+    """
+
+    def __init__(self, params: ContactGateParams | None = None, *, name: str = "contact_gate"):
+        super().__init__()
+        self._params = params if params is not None else ContactGateParams()
+        if not isinstance(self._params, ContactGateParams):
+            raise TypeError(f"params must be a ContactGateParams, got {type(self._params).__name__}")
+        self._params.__post_init__()  # re-validate: fields may have been set after construction
+        p = self._params  # only constants live on self, never state
+        self._weights = np.array(p.axis_weights)
+        self._alpha = 1.0 if p.filter_time_constant == 0.0 else -math.expm1(
+            -p.period / p.filter_time_constant)
+        self._ramp_step = p.period / p.ramp_time
+        self.set_name(name)
+
+        self._wrench = self.DeclareVectorInputPort("wrench", WRENCH_SIZE)
+        self._state_index = self.DeclareDiscreteState(STATE_SIZE)  # all zeros: free, g = 0
+        self.DeclarePeriodicDiscreteUpdateEvent(p.period, 0.0, self._update)
+        state_ticket = {self.discrete_state_ticket(self._state_index)}
+        self.DeclareVectorOutputPort("gate", 1, self._calc_gate, prerequisites_of_calc=state_ticket)
+        self.DeclareVectorOutputPort("in_contact", 1, self._calc_in_contact,
+                                     prerequisites_of_calc=state_ticket)
+        self.DeclareVectorOutputPort("filtered_force", 1, self._calc_filtered_force,
+                                     prerequisites_of_calc=state_ticket)
+
+    @property
+    def params(self) -> ContactGateParams:
+        return self._params
+
+    # --- discrete update ------------------------------------------------------------------------
+    def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
+        p = self._params
+        x = context.get_discrete_state(self._state_index).get_value()
+        y, c, timer, s = x[FILTERED_FORCE], x[IN_CONTACT], x[DEBOUNCE_TIMER], x[RAMP_PHASE]
+
+        wrench = self._wrench.Eval(context)
+        if not np.all(np.isfinite(wrench)):
+            return self._on_nonfinite_wrench(context, wrench, discrete_state)
+
+        # Low-pass the weighted force magnitude.
+        r = float(np.linalg.norm(self._weights * wrench[FORCE]))
+        y = y + self._alpha * (r - y)
+
+        # Hysteresis + debounce. timer = n·period for n consecutive updates meeting the candidate
+        # condition; flip once those n updates span debounce: (n − 1)·period ≥ debounce.
+        if c == 0.0:
+            candidate, debounce = y > p.force_on, p.debounce_on
+        else:
+            candidate, debounce = y < p.force_off, p.debounce_off
+        timer = timer + p.period if candidate else 0.0
+        if candidate and timer - p.period >= debounce - 1e-9 * p.period:
+            c, timer = 1.0 - c, 0.0
+
+        # Ramp s toward the (new) flag; snap when within one step so s hits 0/1 exactly.
+        delta = c - s
+        if abs(delta) <= self._ramp_step * (1.0 + 1e-9):
+            s = c
+        else:
+            s = s + math.copysign(self._ramp_step, delta)
+
+        discrete_state.get_mutable_vector(self._state_index).SetFromVector([y, c, timer, s])
+
+    def _on_nonfinite_wrench(self, context: Context, wrench: np.ndarray,
+                             discrete_state: DiscreteValues) -> None:
+        # Fault-mode hook: a documented "hold" (keep the state, flag the fault) will go here; until
+        # then a non-finite measurement stops the simulation.
+        raise RuntimeError(
+            f"{self.get_name()}: input port 'wrench' has non-finite values {wrench.tolist()}"
+            f" at t={context.get_time():.6f} s")
+
+    # --- outputs (read the state only) ----------------------------------------------------------
+    def _state(self, context: Context) -> np.ndarray:
+        return context.get_discrete_state(self._state_index).get_value()
+
+    def _calc_gate(self, context: Context, output: BasicVector) -> None:
+        output.SetAtIndex(0, smoothstep(float(self._state(context)[RAMP_PHASE])))
+
+    def _calc_in_contact(self, context: Context, output: BasicVector) -> None:
+        output.SetAtIndex(0, self._state(context)[IN_CONTACT])
+
+    def _calc_filtered_force(self, context: Context, output: BasicVector) -> None:
+        output.SetAtIndex(0, self._state(context)[FILTERED_FORCE])

@@ -1,0 +1,109 @@
+"""The fast reflex (paper Eq. 4-7) as a Drake system: one GRU step per periodic discrete update."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
+
+from unireflex_drake.networks.reflex_gru import REFLEX_OUTPUT_DIM, REFLEX_SLICES, ReflexGRU
+
+_STEP, _LAST_COUNT = 0, 1  # entries of the "meta" discrete state group
+
+
+class GruReflex(LeafSystem):
+    """Wraps a frozen ``ReflexGRU``; its hidden state h, step counter and outputs are discrete state.
+
+    .. pydrake_system::
+
+        name: GruReflex
+        input_ports:
+        - z
+        - chunk_count
+        - feedback
+        - pose
+        output_ports:
+        - left.x_reflex
+        - left.F_ref
+        - left.Phi_K
+        - right.x_reflex
+        - right.F_ref
+        - right.Phi_K
+        - hidden_state
+
+    Sizes: z (T_slow·H, row-major from (T_slow, H)), chunk_count (1), feedback (F), pose (P = 18,
+    both arms' TCP pose), x_reflex (9), F_ref (3), Phi_K (3), hidden_state (hidden_dim).
+
+    Each update at t = k·period reads the inputs at t. When chunk_count differs from the value
+    seen last time, h_prev = initial_hidden(z, pose) and the fast step counter restarts at 0
+    (the stored count starts at −1, so the first update always initialises h). Then
+    (out, h) = network.step(z, feedback, step, h_prev) is stored. Outputs read the stored values,
+    so under Drake's semantics a consumer's event at the same tick sees the previous step's
+    output (one period of delay), and a chunk activated at t_a is picked up at the first tick
+    strictly after t_a. Before the first update (t = 0, before the tick at t = 0 is processed)
+    every output is zero: x_reflex is not a valid pose then, F_ref = 0 and Phi_K = 0.
+    """
+
+    def __init__(self, network: ReflexGRU, period: float = 0.01):
+        super().__init__()
+        if not isinstance(network, ReflexGRU):
+            raise TypeError(f"network must be a ReflexGRU, got {type(network).__name__}")
+        if not (np.isfinite(period) and period > 0):
+            raise ValueError(f"period must be finite and > 0, got {period}")
+        self.set_name("gru_reflex")
+        self._net = network.eval()
+        self._dtype = next(network.parameters()).dtype
+        self._T, self._H, self._hidden = network.horizon, network.latent_dim, network.hidden_dim
+        self.period = float(period)
+
+        self._ports = {
+            "z": self.DeclareVectorInputPort("z", self._T * self._H),
+            "chunk_count": self.DeclareVectorInputPort("chunk_count", 1),
+            "feedback": self.DeclareVectorInputPort("feedback", network.feedback_dim),
+            "pose": self.DeclareVectorInputPort("pose", network.pose_dim),
+        }
+        self._h = self.DeclareDiscreteState(self._hidden)
+        self._meta = self.DeclareDiscreteState(np.array([0.0, -1.0]))  # [step, last chunk_count]
+        self._out = self.DeclareDiscreteState(REFLEX_OUTPUT_DIM)
+
+        out_ticket = {self.discrete_state_ticket(self._out)}
+        for arm, fields in REFLEX_SLICES.items():
+            for field, sl in fields.items():
+                self.DeclareVectorOutputPort(
+                    f"{arm}.{field}", sl.stop - sl.start,
+                    lambda c, o, sl=sl: o.SetFromVector(c.get_discrete_state(self._out).value()[sl]),
+                    out_ticket)
+        self.DeclareVectorOutputPort(
+            "hidden_state", self._hidden,
+            lambda c, o: o.SetFromVector(c.get_discrete_state(self._h).value()),
+            {self.discrete_state_ticket(self._h)})
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._on_step)
+
+    def _inputs(self, context: Context) -> dict[str, np.ndarray]:
+        values = {name: port.Eval(context) for name, port in self._ports.items()}
+        for name, v in values.items():
+            bad = np.flatnonzero(~np.isfinite(v))
+            if bad.size:
+                raise RuntimeError(f"{self.get_name()}: input port '{name}' has non-finite entries at "
+                                   f"indices {bad.tolist()[:10]} (t={context.get_time()})")
+        return values
+
+    def _tensor(self, x: np.ndarray) -> torch.Tensor:
+        return torch.tensor(x, dtype=self._dtype)  # a copy: Drake's arrays are read-only
+
+    def _on_step(self, context: Context, state: DiscreteValues):
+        u = self._inputs(context)
+        step, last_count = context.get_discrete_state(self._meta).value()
+        count = u["chunk_count"][0]
+        with torch.inference_mode():
+            z = self._tensor(u["z"]).view(1, self._T, self._H)  # (1, T, H)
+            if count != last_count:
+                pose = self._tensor(u["pose"]).unsqueeze(0)  # (1, P)
+                h_prev, step = self._net.initial_hidden(z, pose), 0
+            else:
+                h_prev = self._tensor(context.get_discrete_state(self._h).value()).unsqueeze(0)
+            feedback = self._tensor(u["feedback"]).unsqueeze(0)  # (1, F)
+            out, h = self._net.step(z, feedback, torch.tensor([int(step)]), h_prev)
+        state.set_value(self._h, h[0].to(torch.float64).numpy())
+        state.set_value(self._out, out[0].to(torch.float64).numpy())
+        state.set_value(self._meta, np.array([step + 1.0, count]))

@@ -1,0 +1,192 @@
+"""Cartesian variable impedance control of one arm, gated between Phase I and Phase II."""
+
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import Frame, JacobianWrtVariable
+from pydrake.systems.framework import LeafSystem
+
+from ..models.panda import TORQUE_LIMIT
+from ..pose import POSE_DIM, POSITION, ROTATION_6D, rotation_error, rotation_from_6d
+
+
+@dataclass
+class VicParams:
+    """Gains and limits of the variable impedance controller (per arm)."""
+
+    # Phase I translational stiffness (x, y, z) [N/m] and rotational stiffness [N m/rad].
+    k_base: list[float] = field(default_factory=lambda: [800.0, 800.0, 800.0])
+    k_rotational: list[float] = field(default_factory=lambda: [40.0, 40.0, 40.0])
+    # Phase II translational stiffness range: K = k_min + (k_max − k_min)·Φ_K per axis [N/m].
+    k_min: float = 150.0
+    k_max: float = 1500.0
+    # Hard bounds every translational stiffness is clamped to [N/m].
+    k_bounds: list[float] = field(default_factory=lambda: [0.0, 3000.0])
+    # Damping ratio ζ of D(t) = 2ζ√(KΛ) (double diagonalisation).
+    damping_ratio: float = 1.0
+    # ‖F_ref‖ is clamped to this [N].
+    force_limit: float = 40.0
+    # Joint torques are clamped to ± this fraction of the Panda's torque limits.
+    torque_limit_scale: float = 1.0
+    # Null-space posture stiffness [N m/rad] and damping [N m s/rad].
+    nullspace_stiffness: float = 10.0
+    nullspace_damping: float = 2.0
+    # Add the Coriolis/centrifugal term C(q, v)·v to the gravity compensation.
+    coriolis_compensation: bool = True
+
+    def __post_init__(self):
+        checks = [
+            (len(self.k_base) == 3 and min(self.k_base) >= 0, "k_base", "3 values >= 0"),
+            (len(self.k_rotational) == 3 and min(self.k_rotational) >= 0, "k_rotational",
+             "3 values >= 0"),
+            (0 <= self.k_min <= self.k_max, "k_min/k_max", "0 <= k_min <= k_max"),
+            (len(self.k_bounds) == 2 and 0 <= self.k_bounds[0] <= self.k_bounds[1], "k_bounds",
+             "[lower, upper] with 0 <= lower <= upper"),
+            (self.damping_ratio >= 0, "damping_ratio", ">= 0"),
+            (self.force_limit >= 0, "force_limit", ">= 0 N"),
+            (0 < self.torque_limit_scale <= 1, "torque_limit_scale", "in (0, 1]"),
+            (self.nullspace_stiffness >= 0 and self.nullspace_damping >= 0, "nullspace gains",
+             ">= 0"),
+        ]
+        for ok, name, expected in checks:
+            if not ok:
+                raise ValueError(f"vic.{name} must be {expected}, got "
+                                 f"{getattr(self, name, (self.k_min, self.k_max))}")
+
+
+def critical_damping(K: np.ndarray, Lambda: np.ndarray, zeta: float) -> np.ndarray:
+    """D = 2ζ·Q·√K₀·Qᵀ with Λ = Q Qᵀ and K = Q K₀ Qᵀ (Albu-Schäffer et al., "Cartesian impedance
+    control of redundant robots: recent results with the DLR-light-weight-arms", ICRA 2003):
+    every mode of the Cartesian mass-spring system Λ, K gets damping ratio ζ."""
+    L = np.linalg.cholesky(Lambda)  # Λ = L Lᵀ
+    L_inv = np.linalg.inv(L)
+    k0, V = np.linalg.eigh(L_inv @ K @ L_inv.T)
+    Q = L @ V
+    return (Q * (2.0 * zeta * np.sqrt(np.maximum(k0, 0.0)))) @ Q.T
+
+
+class VariableImpedanceController(LeafSystem):
+    """τ = Jᵀ(K(t)·x̃ + D(t)·ẋ̃ + g·F_ref) − τ_g(q) + C(q,v)v + τ_null, for one arm.
+
+    x̃ (6, ``[rotation; position]``, world frame) is the error to the target blended by the gate
+    g ∈ [0, 1]: the chunk's ``pose_target`` in Phase I (g = 0), the reflex's ``x_reflex`` in
+    Phase II (g = 1). The translational stiffness blends ``k_base`` and
+    ``k_min + (k_max − k_min)·Φ_K`` by g, then is clamped to ``k_bounds``; the rotational
+    stiffness is ``k_rotational``. D = 2ζ√(KΛ) with Λ = (J M⁻¹ Jᵀ)⁻¹ (see ``critical_damping``);
+    ẋ̃ = −J v (targets are held, not moving). F_ref (3, world frame, force on the environment)
+    is clamped to ``force_limit``. τ_null pulls to ``q_nominal`` in the dynamically consistent
+    null space; torques are clamped to the Panda's limits.
+
+    Safe hold: if ``x_reflex``, ``F_ref``, ``Phi_K`` or ``gate`` are not all finite, the
+    controller runs the Phase I law (g = 0) — it never outputs a non-finite torque. A non-finite
+    ``state`` or ``pose_target`` raises RuntimeError naming the port.
+
+    The law is computed in the output port (no state, no added delay). A scratch context of
+    the control plant is overwritten at every evaluation before it is read: results depend on
+    the Context only.
+
+    .. pydrake_system::
+
+        name: VariableImpedanceController
+        input_ports:
+        - state
+        - pose_target
+        - x_reflex
+        - F_ref
+        - Phi_K
+        - gate
+        output_ports:
+        - torque
+        - stiffness
+    """
+
+    def __init__(self, control_plant: MultibodyPlant, tcp_frame: Frame, params: VicParams,
+                 q_nominal: np.ndarray, name: str = "vic"):
+        super().__init__()
+        self.set_name(name)
+        if control_plant.num_positions() != 7 or control_plant.num_velocities() != 7:
+            raise ValueError(f"the control plant must have 7 positions and velocities, got "
+                             f"{control_plant.num_positions()} and {control_plant.num_velocities()}")
+        self._plant, self._tcp, self._params = control_plant, tcp_frame, params
+        self._scratch = control_plant.CreateDefaultContext()
+        self._q_nominal = np.asarray(q_nominal, float).reshape(7)
+        self._tau_max = TORQUE_LIMIT * params.torque_limit_scale
+        self._k_base = np.asarray(params.k_base, float)
+        self._k_rot = np.asarray(params.k_rotational, float)
+        self._state = self.DeclareVectorInputPort("state", 14)
+        self._pose_target = self.DeclareVectorInputPort("pose_target", POSE_DIM)
+        self._x_reflex = self.DeclareVectorInputPort("x_reflex", POSE_DIM)
+        self._F_ref = self.DeclareVectorInputPort("F_ref", 3)
+        self._Phi_K = self.DeclareVectorInputPort("Phi_K", 3)
+        self._gate = self.DeclareVectorInputPort("gate", 1)
+        self.DeclareVectorOutputPort("torque", 7, self._calc_torque)
+        self.DeclareVectorOutputPort(
+            "stiffness", 6, self._calc_stiffness_output,
+            {self._Phi_K.ticket(), self._gate.ticket(), self._x_reflex.ticket(),
+             self._F_ref.ticket()})
+
+    # --- the law, split so tests and the stiffness port reuse each piece ---
+    def _gate_and_reflex(self, context):
+        """(g, x_reflex, F_ref, Φ_K) with the safe hold applied."""
+        g = self._gate.Eval(context)[0]
+        x_reflex, F_ref, Phi_K = (self._x_reflex.Eval(context), self._F_ref.Eval(context),
+                                  self._Phi_K.Eval(context))
+        if not (np.isfinite(g) and np.isfinite(x_reflex).all() and np.isfinite(F_ref).all()
+                and np.isfinite(Phi_K).all()):
+            return 0.0, None, np.zeros(3), np.zeros(3)
+        return min(max(g, 0.0), 1.0), x_reflex, F_ref, Phi_K
+
+    def stiffness(self, g: float, Phi_K: np.ndarray) -> np.ndarray:
+        """(6,) diagonal of K(t): [rotational (3); translational (3)]."""
+        p = self._params
+        k_phase2 = p.k_min + (p.k_max - p.k_min) * np.clip(Phi_K, 0.0, 1.0)
+        k_trans = np.clip((1.0 - g) * self._k_base + g * k_phase2, *p.k_bounds)
+        return np.concatenate([self._k_rot, k_trans])
+
+    def _calc_stiffness_output(self, context, output):
+        g, _, _, Phi_K = self._gate_and_reflex(context)
+        output.SetFromVector(self.stiffness(g, Phi_K))
+
+    def _calc_torque(self, context, output):
+        x = self._state.Eval(context)
+        target = self._pose_target.Eval(context)
+        for port, value in ((self._state, x), (self._pose_target, target)):
+            if not np.isfinite(value).all():
+                raise RuntimeError(f"{self.get_name()}: input port '{port.get_name()}' is not "
+                                   f"finite at t={context.get_time():.4f}: {value.tolist()}")
+        g, x_reflex, F_ref, Phi_K = self._gate_and_reflex(context)
+        plant, ctx, p = self._plant, self._scratch, self._params
+        plant.SetPositionsAndVelocities(ctx, x)
+        q, v = x[:7], x[7:]
+        world = plant.world_frame()
+        X = self._tcp.CalcPoseInWorld(ctx)
+        R, pos = X.rotation().matrix(), X.translation()
+        J = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, self._tcp,
+                                              np.zeros(3), world, world)  # (6, 7) [ω; v]
+        M_inv = np.linalg.inv(plant.CalcMassMatrix(ctx))
+        Lambda = np.linalg.inv(J @ M_inv @ J.T)
+
+        error = np.empty(6)
+        error[:3] = rotation_error(rotation_from_6d(target[ROTATION_6D]), R)
+        error[3:] = target[POSITION] - pos
+        if g > 0.0:
+            error *= 1.0 - g
+            error[:3] += g * rotation_error(rotation_from_6d(x_reflex[ROTATION_6D]), R)
+            error[3:] += g * (x_reflex[POSITION] - pos)
+        K = np.diag(self.stiffness(g, Phi_K))
+        D = critical_damping(K, Lambda, p.damping_ratio)
+        F = K @ error - D @ (J @ v)
+        norm = np.linalg.norm(F_ref)
+        if norm > p.force_limit:
+            F_ref = F_ref * (p.force_limit / norm)
+        F[3:] += g * F_ref
+
+        J_bar = M_inv @ J.T @ Lambda  # dynamically consistent generalized inverse (7, 6)
+        tau_posture = p.nullspace_stiffness * (self._q_nominal - q) - p.nullspace_damping * v
+        tau = J.T @ F + tau_posture - J.T @ (J_bar.T @ tau_posture)
+        tau -= plant.CalcGravityGeneralizedForces(ctx)
+        if p.coriolis_compensation:
+            tau += plant.CalcBiasTerm(ctx)
+        output.SetFromVector(np.clip(tau, -self._tau_max, self._tau_max))

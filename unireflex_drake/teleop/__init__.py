@@ -1,0 +1,1 @@
+"""Simulated bilateral teleoperation: scripted master, PD slave in the plant, labels (paper §4.1)."""
