@@ -36,7 +36,7 @@ from unireflex_drake.station.bimanual_station import ARMS, MakeBimanualStation, 
 from unireflex_drake.kinematics import solve_tcp_ik  # noqa: E402
 from pydrake.math import RigidTransform  # noqa: E402
 
-PRESS = 0.005  # target 5 mm into the board [m]
+PRESS = 0.02  # target 2 cm into the board (the left arm holding it yields too) [m]
 PUSH = 8.0  # F_ref magnitude into the board [N]
 
 

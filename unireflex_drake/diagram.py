@@ -18,6 +18,11 @@ from .systems.variable_impedance_controller import VariableImpedanceController
 FEEDBACK_PORTS = (("left.wrench", 6), ("right.wrench", 6), ("left.tcp_pose", 9),
                   ("right.tcp_pose", 9), ("left.tcp_velocity", 6), ("right.tcp_velocity", 6))
 FEEDBACK_DIM = sum(size for _, size in FEEDBACK_PORTS)
+# Station outputs the diagram re-exports for logging and visualisation (the rest: use
+# ``diagram.GetSubsystemByName("station")``).
+EXPORTED_STATION_OUTPUTS = tuple(f"{arm}.{port}" for arm in ARMS
+                                 for port in ("state", "wrench", "tcp_pose")) + (
+    "observation", "contact_results", "query_object")
 
 
 def make_reflex_network(scenario: Scenario, backbone) -> ReflexGRU:
@@ -36,7 +41,7 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU) -> Dia
     """The full UniReflex diagram (DESIGN §1) for `scenario`, with a frozen `backbone`
     (a ``ChunkBackbone``) and a `reflex` network. Subsystems are named ``station``,
     ``chunk_policy``, ``gru_reflex``, ``{arm}_gate``, ``{arm}_vic``; the diagram exports
-    ``{arm}.gripper_target`` and every station output under the same name.
+    ``{arm}.gripper_target`` and the station outputs EXPORTED_STATION_OUTPUTS by name.
 
     Before simulating, call ``diagram.GetSubsystemByName("station").initialize_grasps(context)``
     on the root context (see ``BimanualStation``).
@@ -89,9 +94,8 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU) -> Dia
         builder.Connect(vic.GetOutputPort("torque"), station.GetInputPort(f"{arm}.actuation"))
         builder.ExportOutput(policy.GetOutputPort(f"{arm}.gripper_target"), f"{arm}.gripper_target")
 
-    for i in range(station.num_output_ports()):
-        port = station.get_output_port(i)
-        builder.ExportOutput(port, port.get_name())
+    for name in EXPORTED_STATION_OUTPUTS:
+        builder.ExportOutput(station.GetOutputPort(name), name)
     diagram = builder.Build()
     diagram.set_name("unireflex")
     return diagram

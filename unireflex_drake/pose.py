@@ -12,6 +12,8 @@ rotational part first, ``[τ (or ω); f (or v)]``.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
@@ -26,19 +28,27 @@ def pose_from_transform(X_WT: RigidTransform) -> np.ndarray:
     return np.concatenate([X_WT.translation(), R[:, 0], R[:, 1]])
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b for 3-vectors (np.cross costs ~20 µs of axis handling; this ~1 µs)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
 def rotation_from_6d(r6d: np.ndarray) -> np.ndarray:
     """(3, 3) rotation matrix from a 6-D rotation by Gram-Schmidt; raises on degenerate input."""
     a, b = np.asarray(r6d[:3], float), np.asarray(r6d[3:6], float)
-    na = np.linalg.norm(a)
+    na = math.sqrt(a @ a)
     if not na > 1e-9:
         raise ValueError(f"6-D rotation {np.asarray(r6d).tolist()} has a zero first column")
     x = a / na
     b = b - x * (x @ b)
-    nb = np.linalg.norm(b)
+    nb = math.sqrt(b @ b)
     if not nb > 1e-9:
         raise ValueError(f"6-D rotation {np.asarray(r6d).tolist()} has parallel columns")
     y = b / nb
-    return np.column_stack([x, y, np.cross(x, y)])
+    R = np.empty((3, 3))
+    R[:, 0], R[:, 1], R[:, 2] = x, y, cross(x, y)
+    return R
 
 
 def transform_from_pose(pose: np.ndarray) -> RigidTransform:
@@ -53,10 +63,10 @@ def rotation_error(R_desired: np.ndarray, R_actual: np.ndarray) -> np.ndarray:
     """(3,) axis-angle vector (world frame) of R_desired · R_actualᵀ: the rotation that takes the
     actual orientation to the desired one. Exact for any angle below π."""
     R_err = R_desired @ R_actual.T
-    cos = np.clip((np.trace(R_err) - 1.0) / 2.0, -1.0, 1.0)
-    angle = np.arccos(cos)
+    cos = min(1.0, max(-1.0, 0.5 * (R_err[0, 0] + R_err[1, 1] + R_err[2, 2] - 1.0)))
+    angle = math.acos(cos)
     axis_sin = 0.5 * np.array([R_err[2, 1] - R_err[1, 2], R_err[0, 2] - R_err[2, 0],
                                R_err[1, 0] - R_err[0, 1]])
     if angle < 1e-6:
         return axis_sin  # sin(θ)·axis ≈ θ·axis
-    return axis_sin * (angle / np.sin(angle))
+    return axis_sin * (angle / math.sin(angle))

@@ -71,10 +71,14 @@ def load_scenario(name: str = "wipe_incline_demo", filename: str | Path | None =
                            for k in yaml_load(filename=str(p)) or {})
             raise KeyError(f"no scenario named {name!r}; the package defines {known}")
         filename = candidates[0]
-    scenario = yaml_load_typed(schema=Scenario, filename=str(filename), child_name=name,
-                               defaults=Scenario())
-    if override:
-        scenario = yaml_load_typed(schema=Scenario, data=override, defaults=scenario)
+    try:
+        scenario = yaml_load_typed(schema=Scenario, filename=str(filename), child_name=name,
+                                   defaults=Scenario())
+        if override:
+            scenario = yaml_load_typed(schema=Scenario, data=override, defaults=scenario)
+    except RuntimeError as error:  # pydrake's message names the key and the expected type
+        raise ValueError(f"scenario {name!r} ({filename}"
+                         f"{', override ' + repr(override) if override else ''}): {error}") from None
     return scenario.validate()
 
 

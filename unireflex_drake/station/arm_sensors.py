@@ -8,7 +8,7 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.math import SpatialForce, SpatialVelocity
 from pydrake.systems.framework import LeafSystem
 
-from ..pose import POSE_DIM, pose_from_transform
+from ..pose import POSE_DIM, cross, pose_from_transform
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 
@@ -75,7 +75,7 @@ class ArmSensors(LeafSystem):
     def _calc_wrench(self, context, output):
         torque, force = self._raw(context)
         R_WH = self._poses.Eval(context)[self._hand].rotation().matrix()
-        weight_torque = np.cross(R_WH @ self._p_HCom, self._hand_weight)
+        weight_torque = cross(R_WH @ self._p_HCom, self._hand_weight)
         output.SetFromVector(np.concatenate([torque - weight_torque, force - self._hand_weight]))
 
     def _calc_tcp_pose(self, context, output):
@@ -86,4 +86,4 @@ class ArmSensors(LeafSystem):
         R_WH = self._poses.Eval(context)[self._hand].rotation().matrix()
         V = self._velocities.Eval(context)[self._hand]
         w = V.rotational()
-        output.SetFromVector(np.concatenate([w, V.translational() + np.cross(w, R_WH @ self._p_HTcp)]))
+        output.SetFromVector(np.concatenate([w, V.translational() + cross(w, R_WH @ self._p_HTcp)]))

@@ -38,17 +38,18 @@ class StationConfig:
     # Std of the Gaussian noise on every keypoint coordinate [m] and its resampling period [s].
     keypoint_noise_std: float = 0.003
     keypoint_noise_period: float = 0.01
-    # Gains of the plant-internal joint PD (used when a `{arm}.desired_state` port is
-    # connected — the teleoperation slave; disarmed when unconnected) [N m/rad], [N m s/rad].
+    # Gains of the plant-internal joint PD of a station built with joint_pd=True (the
+    # teleoperation slave) [N m/rad], [N m s/rad].
     pd_stiffness: list[float] = field(default_factory=lambda: [1500.0] * 4 + [400.0] * 3)
     pd_damping: list[float] = field(default_factory=lambda: [60.0] * 4 + [12.0] * 3)
 
     def __post_init__(self):
         if not self.time_step > 0:
             raise ValueError(f"station.time_step must be > 0 s, got {self.time_step}")
-        if self.discrete_contact_approximation != "sap":
-            raise ValueError("station.discrete_contact_approximation must be 'sap' (weld "
-                             f"constraints need SAP), got {self.discrete_contact_approximation!r}")
+        if self.discrete_contact_approximation not in ("sap", "similar", "lagged"):
+            raise ValueError("station.discrete_contact_approximation must be sap, similar or "
+                             f"lagged (the SAP solver, which the grasp constraints need), got "
+                             f"{self.discrete_contact_approximation!r}")
         if self.keypoint_noise_std < 0 or not self.keypoint_noise_period > 0:
             raise ValueError(f"station.keypoint_noise_std must be >= 0 and keypoint_noise_period "
                              f"> 0, got {self.keypoint_noise_std}, {self.keypoint_noise_period}")
@@ -78,9 +79,9 @@ class BimanualStation(Diagram):
         name: BimanualStation
         input_ports:
         - left.actuation
-        - left.desired_state
+        - left.desired_state (joint_pd only)
         - right.actuation
-        - right.desired_state
+        - right.desired_state (joint_pd only)
         output_ports:
         - left.state
         - left.wrench
@@ -99,8 +100,11 @@ class BimanualStation(Diagram):
         - contact_results
         - query_object
 
-    ``{arm}.actuation`` (7) are joint torques. ``{arm}.desired_state`` (14) drives the plant's
-    implicit joint PD (``StationConfig.pd_*``); leave it unconnected for torque control.
+    ``{arm}.actuation`` (7) are joint torques. With ``joint_pd=True`` the plant's implicit joint
+    PD (``StationConfig.pd_*``) tracks ``{arm}.desired_state`` (14, ``[q_d; v_d]``) and
+    ``{arm}.actuation`` is added as feed-forward; the station then *requires* both to be
+    connected (Drake ignores the actuation of a PD-controlled arm whose desired state is
+    missing). Without it (the default) there is no ``desired_state`` port.
     ``{arm}.state`` is (14,) ``[q; v]``. Wrenches and TCP signals: see ``ArmSensors``.
     ``observation`` = ``[keypoints (3K), left.tcp_pose (9), right.tcp_pose (9)]`` — what a
     vision-only slow policy sees (no force).
@@ -110,9 +114,9 @@ class BimanualStation(Diagram):
     ``set_grasp`` to switch one at run time.
     """
 
-    def __init__(self, config: StationConfig, layout: TaskLayout):
+    def __init__(self, config: StationConfig, layout: TaskLayout, joint_pd: bool = False):
         super().__init__()
-        self.config, self.layout = config, layout
+        self.config, self.layout, self.joint_pd = config, layout, joint_pd
         builder = DiagramBuilder()
         plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(
             time_step=config.time_step, contact_model=config.contact_model,
@@ -136,8 +140,9 @@ class BimanualStation(Diagram):
             self._grasp_ids[(g.arm, g.object_name)] = (plant.AddWeldConstraint(
                 self.hand_bodies[g.arm], X_HandTcp @ g.X_TcpObject, objects[g.object_name],
                 RigidTransform()), g.active_at_start)
+        if joint_pd:
+            self._set_pd_gains(config)
         plant.Finalize()
-        self._set_pd_gains(config)
         self._set_initial_state(layout)
         self._filter_grasp_collisions(scene_graph, layout)
 
@@ -154,7 +159,9 @@ class BimanualStation(Diagram):
             sensors[arm] = s
             instance = self.arm_instances[arm]
             builder.ExportInput(plant.get_actuation_input_port(instance), f"{arm}.actuation")
-            builder.ExportInput(plant.get_desired_state_input_port(instance), f"{arm}.desired_state")
+            if joint_pd:
+                builder.ExportInput(plant.get_desired_state_input_port(instance),
+                                    f"{arm}.desired_state")
             builder.ExportOutput(plant.get_state_output_port(instance), f"{arm}.state")
             for port in ("wrench", "wrench_raw", "tcp_pose", "tcp_velocity"):
                 builder.ExportOutput(s.GetOutputPort(port), f"{arm}.{port}")
@@ -187,8 +194,9 @@ class BimanualStation(Diagram):
 
     def _set_pd_gains(self, config: StationConfig):
         for arm in ARMS:
-            for j, index in enumerate(self.plant.GetJointActuatorIndices(self.arm_instances[arm])):
-                self.plant.get_joint_actuator(index).set_controller_gains(
+            for j in range(7):  # the SDF parser made one actuator per joint, named as the joint
+                self.plant.GetJointActuatorByName(
+                    f"panda_joint{j + 1}", self.arm_instances[arm]).set_controller_gains(
                     PdControllerGains(p=config.pd_stiffness[j], d=config.pd_damping[j]))
 
     def _set_initial_state(self, layout: TaskLayout):
@@ -233,7 +241,8 @@ class BimanualStation(Diagram):
             self._plant_context(context), self._grasp_ids[(arm, object_name)][0])
 
 
-def MakeBimanualStation(scenario) -> BimanualStation:
-    """Builds the station of `scenario` (a ``Scenario``): samples its task layout from its seed."""
+def MakeBimanualStation(scenario, joint_pd: bool = False) -> BimanualStation:
+    """Builds the station of `scenario` (a ``Scenario``), its task layout drawn from the
+    scenario's seed; `joint_pd`: arms driven by the plant's joint PD (see BimanualStation)."""
     from ..scenario import make_task_layout  # the scenario module knows every task
-    return BimanualStation(scenario.station, make_task_layout(scenario))
+    return BimanualStation(scenario.station, make_task_layout(scenario), joint_pd)

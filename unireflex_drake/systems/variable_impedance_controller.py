@@ -1,6 +1,7 @@
 """Cartesian variable impedance control of one arm, gated between Phase I and Phase II."""
 
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -56,15 +57,18 @@ class VicParams:
                                  f"{getattr(self, name, (self.k_min, self.k_max))}")
 
 
-def critical_damping(K: np.ndarray, Lambda: np.ndarray, zeta: float) -> np.ndarray:
-    """D = 2ζ·Q·√K₀·Qᵀ with Λ = Q Qᵀ and K = Q K₀ Qᵀ (Albu-Schäffer et al., "Cartesian impedance
-    control of redundant robots: recent results with the DLR-light-weight-arms", ICRA 2003):
-    every mode of the Cartesian mass-spring system Λ, K gets damping ratio ζ."""
-    L = np.linalg.cholesky(Lambda)  # Λ = L Lᵀ
-    L_inv = np.linalg.inv(L)
-    k0, V = np.linalg.eigh(L_inv @ K @ L_inv.T)
-    Q = L @ V
-    return (Q * (2.0 * zeta * np.sqrt(np.maximum(k0, 0.0)))) @ Q.T
+def critical_damping(k: np.ndarray, Lambda_inv: np.ndarray, zeta: float) -> np.ndarray:
+    """D = 2ζ·√(KΛ): the SPD matrix with D Λ⁻¹ D = 4ζ² K, for diagonal K = diag(k) ≥ 0.
+
+    This is the damping of the double diagonalisation of Albu-Schäffer et al. ("Cartesian
+    impedance control of redundant robots: recent results with the DLR-light-weight-arms",
+    ICRA 2003) — every mode of the mass-spring system (Λ, K) gets damping ratio ζ — computed
+    without inverting Λ: with S = √K and S Λ⁻¹ S = V C Vᵀ, D = 2ζ S V C^(-1/2) Vᵀ S.
+    (Stiffnesses below 1e-9 are floored there; their damping tends to 0 with them.)"""
+    sqrt_k = np.sqrt(np.maximum(k, 1e-9))
+    c, V = np.linalg.eigh(sqrt_k[:, None] * Lambda_inv * sqrt_k[None, :])
+    W = sqrt_k[:, None] * V  # S V
+    return (W * (2.0 * zeta / np.sqrt(c))) @ W.T
 
 
 class VariableImpedanceController(LeafSystem):
@@ -111,6 +115,7 @@ class VariableImpedanceController(LeafSystem):
                              f"{control_plant.num_positions()} and {control_plant.num_velocities()}")
         self._plant, self._tcp, self._params = control_plant, tcp_frame, params
         self._scratch = control_plant.CreateDefaultContext()
+        self._origin = np.zeros(3)
         self._q_nominal = np.asarray(q_nominal, float).reshape(7)
         self._tau_max = TORQUE_LIMIT * params.torque_limit_scale
         self._k_base = np.asarray(params.k_base, float)
@@ -164,9 +169,11 @@ class VariableImpedanceController(LeafSystem):
         X = self._tcp.CalcPoseInWorld(ctx)
         R, pos = X.rotation().matrix(), X.translation()
         J = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, self._tcp,
-                                              np.zeros(3), world, world)  # (6, 7) [ω; v]
-        M_inv = np.linalg.inv(plant.CalcMassMatrix(ctx))
-        Lambda = np.linalg.inv(J @ M_inv @ J.T)
+                                              self._origin, world, world)  # (6, 7) [ω; v]
+        tau_posture = p.nullspace_stiffness * (self._q_nominal - q) - p.nullspace_damping * v
+        # One solve gives M⁻¹Jᵀ (7, 6) and M⁻¹τ_posture (7,).
+        M_inv_rhs = np.linalg.solve(plant.CalcMassMatrix(ctx), np.column_stack([J.T, tau_posture]))
+        Lambda_inv = J @ M_inv_rhs[:, :6]  # (J M⁻¹ Jᵀ) = Λ⁻¹, (6, 6)
 
         error = np.empty(6)
         error[:3] = rotation_error(rotation_from_6d(target[ROTATION_6D]), R)
@@ -175,17 +182,15 @@ class VariableImpedanceController(LeafSystem):
             error *= 1.0 - g
             error[:3] += g * rotation_error(rotation_from_6d(x_reflex[ROTATION_6D]), R)
             error[3:] += g * (x_reflex[POSITION] - pos)
-        K = np.diag(self.stiffness(g, Phi_K))
-        D = critical_damping(K, Lambda, p.damping_ratio)
-        F = K @ error - D @ (J @ v)
-        norm = np.linalg.norm(F_ref)
+        k = self.stiffness(g, Phi_K)
+        F = k * error - critical_damping(k, Lambda_inv, p.damping_ratio) @ (J @ v)
+        norm = math.sqrt(F_ref @ F_ref)
         if norm > p.force_limit:
             F_ref = F_ref * (p.force_limit / norm)
         F[3:] += g * F_ref
 
-        J_bar = M_inv @ J.T @ Lambda  # dynamically consistent generalized inverse (7, 6)
-        tau_posture = p.nullspace_stiffness * (self._q_nominal - q) - p.nullspace_damping * v
-        tau = J.T @ F + tau_posture - J.T @ (J_bar.T @ tau_posture)
+        # Null-space posture: (I − Jᵀ J̄ᵀ) τ_posture with J̄ = M⁻¹JᵀΛ, J̄ᵀτ = Λ J M⁻¹ τ.
+        tau = J.T @ (F - np.linalg.solve(Lambda_inv, J @ M_inv_rhs[:, 6])) + tau_posture
         tau -= plant.CalcGravityGeneralizedForces(ctx)
         if p.coriolis_compensation:
             tau += plant.CalcBiasTerm(ctx)

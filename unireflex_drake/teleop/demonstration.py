@@ -82,7 +82,7 @@ def run_wipe_incline_demonstration(scenario, progress: bool = True) -> Demonstra
     cfg = scenario.teleop
     station_cfg = scenario.station
     builder = DiagramBuilder()
-    station = builder.AddSystem(MakeBimanualStation(scenario))
+    station = builder.AddSystem(MakeBimanualStation(scenario, joint_pd=True))
     layout = station.layout
 
     # 1. The master: a TCP script for the right arm, turned into a joint trajectory by IK.

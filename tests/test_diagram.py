@@ -1,0 +1,92 @@
+"""MakeUniReflexDiagram wiring, a short closed-loop run, and the committed diagram SVGs."""
+
+import re
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from pydrake.systems.analysis import Simulator
+
+from unireflex_drake.diagram import FEEDBACK_DIM, MakeUniReflexDiagram, make_reflex_network
+from unireflex_drake.graphviz import example_diagrams, render_svg
+from unireflex_drake.networks import MlpChunkBackbone
+from unireflex_drake.scenario import load_scenario
+
+DIAGRAMS = Path(__file__).parents[1] / "diagrams"
+SUBSYSTEMS = ("station", "chunk_policy", "gru_reflex", "left_gate", "right_gate", "left_vic",
+              "right_vic")
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario("wipe_incline_demo", override="{controllers: {reflex: {hidden_dim: 32}}}")
+
+
+def small_backbone(obs_dim=33):
+    torch.manual_seed(0)
+    return MlpChunkBackbone(obs_dim=obs_dim, latent_dim=16, widths=(32,))
+
+
+def test_subsystems_and_ports(scenario):
+    backbone = small_backbone()
+    diagram = MakeUniReflexDiagram(scenario, backbone, make_reflex_network(scenario, backbone))
+    for name in SUBSYSTEMS:
+        assert diagram.HasSubsystemNamed(name)
+    gru = diagram.GetSubsystemByName("gru_reflex")
+    assert gru.GetInputPort("feedback").size() == FEEDBACK_DIM
+    assert gru.GetInputPort("z").size() == backbone.horizon * backbone.latent_dim
+    assert diagram.GetOutputPort("right.gripper_target").size() == 1
+    assert diagram.num_input_ports() == 0  # closed loop: nothing left to connect
+
+
+def test_mismatched_backbone_or_reflex_is_refused(scenario):
+    with pytest.raises(ValueError, match="obs_dim = 30 but .* 33 entries"):
+        backbone = small_backbone(obs_dim=30)
+        MakeUniReflexDiagram(scenario, backbone, make_reflex_network(scenario, backbone))
+    backbone, other = small_backbone(), MlpChunkBackbone(obs_dim=33, latent_dim=8, widths=(8,))
+    with pytest.raises(ValueError, match="does not fit backbone"):
+        MakeUniReflexDiagram(scenario, backbone, make_reflex_network(scenario, other))
+
+
+def test_closed_loop_runs_and_holds_phase_one_targets(scenario):
+    """With the policy's output statistics at the start pose, the arms hold it (g stays 0)."""
+    from unireflex_drake.pose import pose_from_transform
+    from unireflex_drake.station.bimanual_station import MakeBimanualStation
+
+    layout = MakeBimanualStation(scenario).layout
+    backbone = small_backbone()
+    mean = np.concatenate([pose_from_transform(layout.initial_tcp_poses["left"]), [1.0],
+                           pose_from_transform(layout.initial_tcp_poses["right"]), [0.0]])
+    backbone.set_normalizer(np.zeros(33), np.ones(33), mean, np.full(20, 1e-5))
+    diagram = MakeUniReflexDiagram(scenario, backbone, make_reflex_network(scenario, backbone))
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    diagram.GetSubsystemByName("station").initialize_grasps(context)
+    simulator.AdvanceTo(0.5)
+    right = diagram.GetOutputPort("right.tcp_pose").Eval(context)
+    assert np.linalg.norm(right[:3] - layout.initial_tcp_poses["right"].translation()) < 5e-3
+    gate = diagram.GetSubsystemByName("right_gate")
+    assert gate.GetOutputPort("gate").Eval(gate.GetMyContextFromRoot(context))[0] == 0.0
+    assert diagram.GetOutputPort("right.gripper_target").Eval(context)[0] == pytest.approx(0.0, abs=1e-3)
+
+
+def _names(text: str) -> set[str]:
+    return set(re.findall(r"name=([a-z_]+)", text))
+
+
+def test_committed_svgs_exist_and_match_the_code():
+    for name in ("unireflex", "station"):
+        assert (DIAGRAMS / f"{name}.svg").exists(), f"run diagrams/render.py ({name}.svg missing)"
+    diagrams = example_diagrams()
+    dot = diagrams["unireflex"].GetGraphvizString(max_depth=1)
+    assert set(SUBSYSTEMS) <= _names(dot)
+    committed = (DIAGRAMS / "unireflex.svg").read_text()
+    assert _names(dot) == _names(committed), "diagrams/unireflex.svg is stale: run diagrams/render.py"
+
+
+@pytest.mark.skipif(shutil.which("dot") is None, reason="graphviz's dot is not installed")
+def test_render_script_writes_an_svg(tmp_path):
+    path = render_svg(example_diagrams()["station"], tmp_path / "station.svg")
+    assert path.read_text().lstrip().startswith(("<?xml", "<svg"))

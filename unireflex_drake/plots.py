@@ -1,0 +1,44 @@
+"""Plots people would rather look at than read."""
+
+import io
+
+import matplotlib
+
+matplotlib.use("Agg")  # headless: files only
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .io import atomic_write_bytes  # noqa: E402
+from .teleop.demonstration import PHASE_II, Demonstration  # noqa: E402
+
+
+def plot_demonstration_forces(demo: Demonstration, path) -> None:
+    """Measured normal force vs the F_intent label over time (top), the master–slave mismatch
+    along the board normal (bottom); Phase II shaded. Written atomically to `path` (PNG/SVG)."""
+    t = demo.times
+    phase2 = demo.phase == PHASE_II
+    fig, (ax_f, ax_x) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True,
+                                     gridspec_kw={"height_ratios": [2, 1]})
+    for ax in (ax_f, ax_x):
+        if phase2.any():
+            ax.axvspan(t[phase2][0], t[phase2][-1], color="tab:orange", alpha=0.12,
+                       label="Phase II (contact)")
+    ax_f.plot(t, demo.contact_normal_force(), color="tab:blue", lw=1.4,
+              label="measured normal force (wrist F/T)")
+    ax_f.plot(t, demo.intent_normal_force(), color="tab:red", lw=1.2, ls="--",
+              label=r"$F_\mathrm{intent} = K_\mathrm{virtual}\,\Delta x$ (normal)")
+    ax_f.set_ylabel("force into the board [N]")
+    s = demo.summary()
+    ax_f.set_title(f"Wipe (Incline) teleoperation, incline {s['incline_deg']:.1f}°: "
+                   f"r = {s['intent_vs_measured_correlation_phase_II']:.3f} over Phase II")
+    ax_f.legend(loc="upper left", fontsize=8)
+    ax_f.grid(alpha=0.3)
+    ax_x.plot(t, -1e3 * (demo.labels["delta_x"] @ demo.board_normal), color="tab:green", lw=1.2)
+    ax_x.set_ylabel(r"$\Delta x \cdot (-n)$ [mm]")
+    ax_x.set_xlabel("time [s]")
+    ax_x.grid(alpha=0.3)
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format=str(path).rsplit(".", 1)[-1], dpi=120)
+    plt.close(fig)
+    atomic_write_bytes(path, buffer.getvalue())
