@@ -11,17 +11,15 @@ import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 from pydrake.common.yaml import yaml_load, yaml_load_typed
 
 from .controllers_config import ControllersConfig
 from .station.bimanual_station import StationConfig
-from .tasks.layout import TaskLayout
-from .tasks.wipe_incline import WipeInclineConfig, make_wipe_incline_layout
+from .tasks import TASKS, TaskLayout, WipeInclineConfig
+from .tasks import make_task_layout as _make_task_layout
 from .teleop.config import TeleopConfig
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
-TASKS = {"wipe_incline": make_wipe_incline_layout}
 
 
 @dataclass
@@ -84,5 +82,4 @@ def load_scenario(name: str = "wipe_incline_demo", filename: str | Path | None =
 
 def make_task_layout(scenario: Scenario) -> TaskLayout:
     """The task layout drawn from the scenario's seed (the same seed gives the same layout)."""
-    rng = np.random.default_rng([scenario.seed, 0])
-    return TASKS[scenario.task](getattr(scenario, scenario.task), rng)
+    return _make_task_layout(scenario.task, getattr(scenario, scenario.task), scenario.seed)

@@ -18,7 +18,7 @@ from ..models.arm_plant import add_arm_with_hand, make_arm_control_plant
 from ..models.hand import HAND_COM, HAND_MASS, TCP_OFFSET
 from ..models.panda import READY_POSITIONS
 from ..models.sdf import ContactMaterial, box_collision_sdf, box_visual_sdf, model_sdf
-from ..tasks.layout import TaskLayout
+from ..tasks import TaskLayout, make_task_layout
 from .arm_sensors import ArmSensors
 from .object_keypoints import ObjectKeypoints
 
@@ -244,5 +244,5 @@ class BimanualStation(Diagram):
 def MakeBimanualStation(scenario, joint_pd: bool = False) -> BimanualStation:
     """Builds the station of `scenario` (a ``Scenario``), its task layout drawn from the
     scenario's seed; `joint_pd`: arms driven by the plant's joint PD (see BimanualStation)."""
-    from ..scenario import make_task_layout  # the scenario module knows every task
-    return BimanualStation(scenario.station, make_task_layout(scenario), joint_pd)
+    layout = make_task_layout(scenario.task, getattr(scenario, scenario.task), scenario.seed)
+    return BimanualStation(scenario.station, layout, joint_pd)
