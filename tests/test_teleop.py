@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from unireflex_drake.scenario import load_scenario
-from unireflex_drake.teleop.demonstration import PHASE_I, PHASE_II, run_wipe_incline_demonstration
+from unireflex_drake.teleop.demonstration import (EPISODE_FIELDS, PHASE_I, PHASE_II, RIGHT,
+                                                  run_wipe_incline_demonstration)
 from unireflex_drake.teleop.labels import intent_labels, virtual_stiffness
 
 FREE_SEGMENTS = ("settle", "reach", "grasp", "lift", "transfer")
@@ -25,8 +26,17 @@ def test_phases_and_contact(demo):
     assert demo.segment[first_contact] in ("approach", "pass")
 
 
+def test_episode_arrays_have_the_documented_shapes(demo):
+    n = len(demo.times)
+    for name, shape in EPISODE_FIELDS.items():
+        if shape is not None:
+            assert demo.arrays[name].shape == (n,) + shape, name
+    assert demo.arrays["keypoints"].shape == (n, 15)
+    np.testing.assert_allclose(np.diff(demo.times), 0.01, atol=1e-9)  # the fast rate
+
+
 def test_delta_x_grows_in_contact(demo):
-    normal_dx = -(demo.labels["delta_x"] @ demo.board_normal)  # master ahead, into the board
+    normal_dx = -(demo.arrays["delta_x"][:, RIGHT] @ demo.board_normal)  # master into the board
     in_contact = normal_dx[demo.phase == PHASE_II].mean()
     free = max(abs(normal_dx[demo.segment == seg].mean()) for seg in FREE_SEGMENTS)
     assert in_contact > 1e-3  # > 1 mm
@@ -40,16 +50,16 @@ def test_intent_tracks_the_measured_normal_force(demo):
 
 
 def test_label_equations_hold_on_the_log(demo):
-    L = demo.labels
-    np.testing.assert_allclose(L["F_intent"], np.einsum("nij,nj->ni", L["K_virtual"], L["delta_x"]),
+    L = demo.arrays
+    np.testing.assert_allclose(L["F_intent"], np.einsum("naij,naj->nai", L["K_virtual"], L["delta_x"]),
                                atol=1e-12)
-    np.testing.assert_allclose(L["delta_x"], demo.x_master[:, :3] - demo.x_slave[:, :3], atol=1e-15)
-    moving = np.linalg.norm(L["delta_x"], axis=1) > 0
-    np.testing.assert_allclose(np.linalg.norm(L["n"][moving], axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(L["delta_x"], L["x_master"][..., :3] - L["x_slave"][..., :3], atol=1e-15)
+    moving = np.linalg.norm(L["delta_x"], axis=-1) > 0
+    np.testing.assert_allclose(np.linalg.norm(L["n"][moving], axis=-1), 1.0, atol=1e-12)
     eps = load_scenario("wipe_incline_demo").teleop.label_epsilon
-    diag = np.diagonal(L["K_label"], axis1=1, axis2=2)
+    diag = np.diagonal(L["K_label"], axis1=-2, axis2=-1)
     np.testing.assert_allclose(diag, np.abs(L["n"]) + eps, atol=1e-15)
-    assert np.all(diag >= eps) and np.allclose(L["K_label"] - np.eye(3) * diag[:, :, None], 0.0)
+    assert np.all(diag >= eps) and np.allclose(L["K_label"] - np.eye(3) * diag[..., None], 0.0)
     # K_virtual is the symmetric positive-definite Cartesian stiffness of the joint servo.
     w = np.linalg.eigvalsh(L["K_virtual"])
     assert np.all(w > 0)

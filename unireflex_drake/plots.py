@@ -9,7 +9,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .io import atomic_write_bytes  # noqa: E402
-from .teleop.demonstration import PHASE_II, Demonstration  # noqa: E402
+from .teleop.demonstration import PHASE_II, RIGHT, Demonstration  # noqa: E402
 
 
 def plot_demonstration_forces(demo: Demonstration, path) -> None:
@@ -33,8 +33,9 @@ def plot_demonstration_forces(demo: Demonstration, path) -> None:
                    f"r = {s['intent_vs_measured_correlation_phase_II']:.3f} over Phase II")
     ax_f.legend(loc="upper left", fontsize=8)
     ax_f.grid(alpha=0.3)
-    ax_x.plot(t, -1e3 * (demo.labels["delta_x"] @ demo.board_normal), color="tab:green", lw=1.2)
-    ax_x.set_ylabel(r"$\Delta x \cdot (-n)$ [mm]")
+    ax_x.plot(t, -1e3 * (demo.arrays["delta_x"][:, RIGHT] @ demo.board_normal), color="tab:green",
+              lw=1.2)
+    ax_x.set_ylabel(r"right $\Delta x \cdot (-n)$ [mm]")
     ax_x.set_xlabel("time [s]")
     ax_x.grid(alpha=0.3)
     fig.tight_layout()

@@ -15,6 +15,7 @@ from tqdm import tqdm
 
 from ..models.arm_plant import make_arm_control_plant
 from ..station.bimanual_station import ARMS, MakeBimanualStation, arm_base_pose
+from ..pose import pose_from_transform
 from ..tasks.wipe_incline import BOARD, WIPER
 from .labels import intent_labels, virtual_stiffness
 from .master import MasterTrajectory, sample_master, wipe_incline_script
@@ -22,39 +23,56 @@ from .master import MasterTrajectory, sample_master, wipe_incline_script
 PHASE_I, PHASE_II, RETREAT = 1, 2, 3
 
 
+# The arrays of one episode, all at the fast rate with N samples; the second axis of the
+# per-arm arrays is the arm, in ARMS order (left, right).
+EPISODE_FIELDS = {
+    "time": (),  # (N,) [s]
+    "x_master": (2, 9),  # master TCP poses (pose.py layout)
+    "x_slave": (2, 9),  # slave (robot) TCP poses
+    "wrench": (2, 6),  # compensated wrist wrenches [τ; f], world frame
+    "state": (2, 14),  # proprioception [q; v]
+    "gripper": (2,),  # 1 while the arm's grasp is closed
+    "keypoints": None,  # (N, 3K) noisy object keypoints
+    "phase": (),  # 1 = Phase I, 2 = Phase II (contact), 3 = retreat
+    "delta_x": (2, 3),  # labels: x_m − x_s
+    "F_intent": (2, 3),  # K_virtual Δx [N]
+    "n": (2, 3),  # Δx/‖Δx‖
+    "K_label": (2, 3, 3),  # diag(|n|) + εI (or n nᵀ + εI)
+    "K_virtual": (2, 3, 3),  # Cartesian stiffness of the joint servo [N/m]
+}
+RIGHT = ARMS.index("right")
+
+
 @dataclass
 class Demonstration:
-    """One logged demonstration, every signal at the fast rate (N samples).
+    """One logged demonstration: ``arrays`` holds EPISODE_FIELDS; ``segment`` (N,) names the
+    master script segment of each sample; ``board_normal`` (3,) and ``held_weight`` (3,) [N]
+    (the wiper's weight, in the right wrist reading while held); ``incline_rad``."""
 
-    ``x_master``, ``x_slave``: (N, 9) TCP poses; ``wrench``: arm → (N, 6) compensated wrist
-    wrench ``[τ; f]``; ``state``: arm → (N, 14); ``keypoints``: (N, 3K) noisy; ``phase``: (N,)
-    1 = Phase I, 2 = Phase II (contact), 3 = retreat; ``labels``: see ``intent_labels``;
-    ``board_normal``: (3,); ``held_weight``: (3,) weight of the wiper [N] (in the wrist reading
-    while it is held).
-    """
-
-    times: np.ndarray
-    x_master: np.ndarray
-    x_slave: np.ndarray
-    wrench: dict[str, np.ndarray]
-    state: dict[str, np.ndarray]
-    keypoints: np.ndarray
+    arrays: dict[str, np.ndarray]
     segment: np.ndarray
-    phase: np.ndarray
-    grasped: np.ndarray
-    labels: dict[str, np.ndarray]
     board_normal: np.ndarray
     held_weight: np.ndarray
     incline_rad: float
 
+    @property
+    def times(self) -> np.ndarray:
+        return self.arrays["time"]
+
+    @property
+    def phase(self) -> np.ndarray:
+        return self.arrays["phase"]
+
     def contact_normal_force(self) -> np.ndarray:
         """(N,) normal force the board exerts on the pad, from the wrist sensor [N]."""
-        f = self.wrench["right"][:, 3:] - self.grasped[:, None] * self.held_weight
+        grasped = self.arrays["gripper"][:, RIGHT, None]
+        f = self.arrays["wrench"][:, RIGHT, 3:] - grasped * self.held_weight
         return f @ self.board_normal
 
     def intent_normal_force(self) -> np.ndarray:
         """(N,) the F_intent label's normal push into the board, minus the held weight [N]."""
-        F = self.labels["F_intent"] + self.grasped[:, None] * self.held_weight
+        grasped = self.arrays["gripper"][:, RIGHT, None]
+        F = self.arrays["F_intent"][:, RIGHT] + grasped * self.held_weight
         return -F @ self.board_normal
 
     def summary(self) -> dict:
@@ -109,8 +127,8 @@ def run_wipe_incline_demonstration(scenario, progress: bool = True) -> Demonstra
     # 3. Loggers at the fast rate.
     period = cfg.log_period
     logs = {name: LogVectorOutput(station.GetOutputPort(name), builder, period)
-            for name in ("right.tcp_pose", "left.wrench", "right.wrench", "left.state",
-                         "right.state", "keypoints")}
+            for name in [f"{arm}.{port}" for arm in ARMS for port in ("tcp_pose", "wrench", "state")]
+            + ["keypoints"]}
     diagram = builder.Build()
 
     # 4. Simulate: the grasp closes in the middle of the dwell at the handle.
@@ -133,50 +151,56 @@ def run_wipe_incline_demonstration(scenario, progress: bool = True) -> Demonstra
         bar.update(t_next - t)
         t = t_next
     bar.close()
-    return _assemble(scenario, station, master, logs, context, right_plant, right_tcp, t_grasp)
+    return _assemble(scenario, station, master, logs, context, t_grasp)
 
 
-def _assemble(scenario, station, master: MasterTrajectory, logs, context, plant, tcp,
-              t_grasp) -> Demonstration:
-    """Turns the loggers into arrays on a common time base and computes the labels."""
+def _assemble(scenario, station, master: MasterTrajectory, logs, context, t_grasp) -> Demonstration:
+    """Turns the loggers into EPISODE_FIELDS arrays and computes the labels of both arms (the
+    left arm's master holds still: its labels are the forces it holds the board with)."""
     data = {name: log.FindLog(context) for name, log in logs.items()}
     times = data["right.state"].sample_times()
     n = len(times)
-    arrays = {name: d.data().T[:n] for name, d in data.items()}
-    plant_context = plant.CreateDefaultContext()
-    world = plant.world_frame()
-    x_master = np.empty((n, 9))
-    K_virtual = np.empty((n, 3, 3))
+    arrays = {"time": times}
+    for field, port in (("x_slave", "tcp_pose"), ("wrench", "wrench"), ("state", "state")):
+        arrays[field] = np.stack([data[f"{arm}.{port}"].data().T[:n] for arm in ARMS], axis=1)
+    arrays["keypoints"] = data["keypoints"].data().T[:n]
     stiffness = np.asarray(scenario.station.pd_stiffness, float)
-    for i, t in enumerate(times):
-        plant.SetPositions(plant_context, master.q_trajectory.value(t).ravel())
-        X = tcp.CalcPoseInWorld(plant_context).GetAsMatrix4()
-        x_master[i] = np.concatenate([X[:3, 3], X[:3, 0], X[:3, 1]])
-        plant.SetPositions(plant_context, arrays["right.state"][i, :7])
-        J_v = plant.CalcJacobianTranslationalVelocity(
-            plant_context, JacobianWrtVariable.kQDot, tcp, np.zeros(3), world, world)
-        K_virtual[i] = virtual_stiffness(J_v, stiffness)
-    x_slave = arrays["right.tcp_pose"]
-    labels = intent_labels(x_master[:, :3], x_slave[:, :3], K_virtual, scenario.teleop.label_mode,
+    arrays["x_master"] = np.empty((n, 2, 9))
+    arrays["K_virtual"] = np.empty((n, 2, 3, 3))
+    for a, arm in enumerate(ARMS):
+        plant, tcp = make_arm_control_plant(arm_base_pose(scenario.station, arm))
+        plant_context = plant.CreateDefaultContext()
+        world = plant.world_frame()
+        for i, t in enumerate(times):
+            q_master = (master.q_trajectory.value(t).ravel() if arm == "right"
+                        else station.initial_positions["left"])
+            plant.SetPositions(plant_context, q_master)
+            arrays["x_master"][i, a] = pose_from_transform(tcp.CalcPoseInWorld(plant_context))
+            plant.SetPositions(plant_context, arrays["state"][i, a, :7])
+            J_v = plant.CalcJacobianTranslationalVelocity(
+                plant_context, JacobianWrtVariable.kQDot, tcp, np.zeros(3), world, world)
+            arrays["K_virtual"][i, a] = virtual_stiffness(J_v, stiffness)
+    labels = intent_labels(arrays["x_master"][..., :3].reshape(-1, 3),
+                           arrays["x_slave"][..., :3].reshape(-1, 3),
+                           arrays["K_virtual"].reshape(-1, 3, 3), scenario.teleop.label_mode,
                            scenario.teleop.label_epsilon)
-    labels["K_virtual"] = K_virtual
+    for name, value in labels.items():
+        arrays[name] = value.reshape((n, 2) + value.shape[1:])
+    grasped = {"left": np.ones(n), "right": (times >= t_grasp).astype(float)}
+    arrays["gripper"] = np.stack([grasped[arm] for arm in ARMS], axis=1)
     segment = np.array([master.segment[min(np.searchsorted(master.times, t), len(master.times) - 1)]
                         for t in times])
     layout = station.layout
-    board_normal = layout.object(BOARD).X_WO.rotation().matrix()[:, 2]
-    wiper_mass = station.plant.GetBodyByName(WIPER).default_mass()
     demo = Demonstration(
-        times=times, x_master=x_master, x_slave=x_slave,
-        wrench={arm: arrays[f"{arm}.wrench"] for arm in ARMS},
-        state={arm: arrays[f"{arm}.state"] for arm in ARMS}, keypoints=arrays["keypoints"],
-        segment=segment, phase=np.full(n, PHASE_I), grasped=(times >= t_grasp).astype(float),
-        labels=labels, board_normal=board_normal,
-        held_weight=wiper_mass * np.array([0.0, 0.0, -9.81]),
+        arrays=arrays, segment=segment,
+        board_normal=layout.object(BOARD).X_WO.rotation().matrix()[:, 2],
+        held_weight=station.plant.GetBodyByName(WIPER).default_mass() * np.array([0.0, 0.0, -9.81]),
         incline_rad=layout.info["incline_rad"])
+    arrays["phase"] = np.full(n, PHASE_I)
     measured = demo.contact_normal_force()
     in_contact_segment = np.isin(segment, ["approach", "pass"])
     started = np.nonzero(in_contact_segment & (measured > scenario.teleop.contact_threshold))[0]
     if len(started):
-        demo.phase[started[0]:] = PHASE_II
-    demo.phase[segment == "retreat"] = RETREAT
+        arrays["phase"][started[0]:] = PHASE_II
+    arrays["phase"][segment == "retreat"] = RETREAT
     return demo
