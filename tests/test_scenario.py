@@ -19,8 +19,8 @@ def test_the_seed_fixes_the_layout():
     c = make_task_layout(Scenario(seed=5))
     assert a.info == b.info and a.info != c.info
     lo, hi = Scenario().wipe_incline.incline_deg
-    incline = [make_task_layout(Scenario(seed=s)).info["incline_rad"] for s in range(20)]
-    assert all(lo - 1e-9 <= x * 180 / 3.141592653589793 <= hi + 1e-9 for x in incline)
+    incline = [make_task_layout(Scenario(seed=s)).info["incline_deg"] for s in range(20)]
+    assert all(lo <= x <= hi for x in incline) and max(incline) - min(incline) > 10
 
 
 @pytest.mark.parametrize("override, message", [

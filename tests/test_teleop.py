@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from unireflex_drake.scenario import load_scenario
-from unireflex_drake.teleop.demonstration import (EPISODE_FIELDS, PHASE_I, PHASE_II, RIGHT,
-                                                  run_wipe_incline_demonstration)
+from unireflex_drake.teleop import run_demonstration
+from unireflex_drake.teleop.demonstration import EPISODE_FIELDS, PHASE_I, PHASE_II, RIGHT
 from unireflex_drake.teleop.labels import intent_labels, virtual_stiffness
 
 FREE_SEGMENTS = ("settle", "reach", "grasp", "lift", "transfer")
@@ -13,7 +13,7 @@ FREE_SEGMENTS = ("settle", "reach", "grasp", "lift", "transfer")
 
 @pytest.fixture(scope="module")
 def demo():
-    return run_wipe_incline_demonstration(load_scenario("wipe_incline_demo"), progress=False)
+    return run_demonstration(load_scenario("wipe_incline_demo"), progress=False)
 
 
 def test_phases_and_contact(demo):
@@ -24,6 +24,7 @@ def test_phases_and_contact(demo):
     first_contact = np.argmax(demo.phase == PHASE_II)
     assert np.all(demo.phase[:first_contact] == PHASE_I)
     assert demo.segment[first_contact] in ("approach", "pass")
+    assert demo.success["phase_I"] == demo.success["phase_II"] == 1.0
 
 
 def test_episode_arrays_have_the_documented_shapes(demo):
@@ -36,7 +37,7 @@ def test_episode_arrays_have_the_documented_shapes(demo):
 
 
 def test_delta_x_grows_in_contact(demo):
-    normal_dx = -(demo.arrays["delta_x"][:, RIGHT] @ demo.board_normal)  # master into the board
+    normal_dx = -(demo.arrays["delta_x"][:, RIGHT] @ demo.contact_axis)  # master into the board
     in_contact = normal_dx[demo.phase == PHASE_II].mean()
     free = max(abs(normal_dx[demo.segment == seg].mean()) for seg in FREE_SEGMENTS)
     assert in_contact > 1e-3  # > 1 mm

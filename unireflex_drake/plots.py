@@ -9,12 +9,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .io import atomic_write_bytes  # noqa: E402
-from .teleop.demonstration import PHASE_II, RIGHT, Demonstration  # noqa: E402
+from .station.bimanual_station import ARMS  # noqa: E402
+from .teleop.demonstration import PHASE_II, Demonstration  # noqa: E402
 
 
 def plot_demonstration_forces(demo: Demonstration, path) -> None:
-    """Measured normal force vs the F_intent label over time (top), the master–slave mismatch
-    along the board normal (bottom); Phase II shaded. Written atomically to `path` (PNG/SVG)."""
+    """Measured normal force vs the F_intent label over time (top), the contact arm's
+    master–slave mismatch along the contact normal (bottom); Phase II shaded. Written atomically to `path` (PNG/SVG)."""
     t = demo.times
     phase2 = demo.phase == PHASE_II
     fig, (ax_f, ax_x) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True,
@@ -27,15 +28,17 @@ def plot_demonstration_forces(demo: Demonstration, path) -> None:
               label="measured normal force (wrist F/T)")
     ax_f.plot(t, demo.intent_normal_force(), color="tab:red", lw=1.2, ls="--",
               label=r"$F_\mathrm{intent} = K_\mathrm{virtual}\,\Delta x$ (normal)")
-    ax_f.set_ylabel("force into the board [N]")
+    ax_f.set_ylabel("normal contact force [N]")
     s = demo.summary()
-    ax_f.set_title(f"Wipe (Incline) teleoperation, incline {s['incline_deg']:.1f}°: "
+    variables = ", ".join(f"{k} {v:.1f}" for k, v in demo.info.items())
+    ax_f.set_title(f"teleoperation ({variables}): "
                    f"r = {s['intent_vs_measured_correlation_phase_II']:.3f} over Phase II")
     ax_f.legend(loc="upper left", fontsize=8)
     ax_f.grid(alpha=0.3)
-    ax_x.plot(t, -1e3 * (demo.arrays["delta_x"][:, RIGHT] @ demo.board_normal), color="tab:green",
+    arm = ARMS.index(demo.contact_arm)
+    ax_x.plot(t, -1e3 * (demo.arrays["delta_x"][:, arm] @ demo.contact_axis), color="tab:green",
               lw=1.2)
-    ax_x.set_ylabel(r"right $\Delta x \cdot (-n)$ [mm]")
+    ax_x.set_ylabel(rf"{demo.contact_arm} $\Delta x \cdot (-n)$ [mm]")
     ax_x.set_xlabel("time [s]")
     ax_x.grid(alpha=0.3)
     fig.tight_layout()

@@ -20,6 +20,7 @@ from ..models.panda import READY_POSITIONS
 from ..models.sdf import ContactMaterial, box_collision_sdf, box_visual_sdf, model_sdf
 from ..tasks import TaskLayout, make_task_layout
 from .arm_sensors import ArmSensors
+from .object_contact_forces import ObjectContactForces
 from .object_keypoints import ObjectKeypoints
 
 ARMS = ("left", "right")
@@ -97,6 +98,7 @@ class BimanualStation(Diagram):
         - keypoints_true
         - observation
         - body_poses
+        - object_contact_forces
         - contact_results
         - query_object
 
@@ -107,7 +109,8 @@ class BimanualStation(Diagram):
     missing). Without it (the default) there is no ``desired_state`` port.
     ``{arm}.state`` is (14,) ``[q; v]``. Wrenches and TCP signals: see ``ArmSensors``.
     ``observation`` = ``[keypoints (3K), left.tcp_pose (9), right.tcp_pose (9)]`` — what a
-    vision-only slow policy sees (no force).
+    vision-only slow policy sees (no force). ``object_contact_forces`` (3·P) is the contact
+    force on A from B for each of the layout's ``contact_pairs`` (ground truth for success tests).
 
     Grasps are SAP weld constraints (see ``models/hand.py``). A new Context has every
     constraint active: call ``initialize_grasps(context)`` before simulating, then
@@ -186,6 +189,10 @@ class BimanualStation(Diagram):
         builder.ExportOutput(keypoints.get_output_port(), "keypoints_true")
         builder.ExportOutput(observation.get_output_port(), "observation")
         builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
+        contact_forces = builder.AddNamedSystem("object_contact_forces", ObjectContactForces(
+            plant, [(objects[a], objects[b]) for a, b in layout.contact_pairs]))
+        builder.Connect(plant.get_contact_results_output_port(), contact_forces.get_input_port())
+        builder.ExportOutput(contact_forces.get_output_port(), "object_contact_forces")
         builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
         builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
         builder.BuildInto(self)

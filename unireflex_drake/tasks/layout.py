@@ -41,13 +41,15 @@ class TaskLayout:
     """One randomised instance of a task.
 
     `initial_tcp_poses` maps each arm to the TCP pose it starts at (the station solves IK);
-    `info` holds the sampled task variables (e.g. the incline) for logs and success tests."""
+    `contact_pairs` names the (A, B) object pairs whose contact force on A the station reports
+    for success tests; `info` holds the sampled task variables (e.g. the incline)."""
 
     task: str
     objects: tuple[FreeObject, ...]
     grasps: tuple[GraspSpec, ...]
     keypoints: tuple[Keypoint, ...]
     initial_tcp_poses: dict[str, RigidTransform]
+    contact_pairs: tuple[tuple[str, str], ...] = ()
     info: dict[str, float] = field(default_factory=dict)
 
     def grasp(self, arm: str, object_name: str) -> GraspSpec:

@@ -17,8 +17,9 @@ class TeleopConfig:
     # Height of the lift (Phase I) and clearance before the approach along the normal [m].
     lift_height: float = 0.15
     approach_clearance: float = 0.05
-    # Length of one wiping pass along the board's x axis [m] and number of passes.
-    stroke_length: float = 0.16
+    # Length of one wiping pass along the board's x axis [m] (a little past the strip's
+    # ends, as a person would) and number of passes.
+    stroke_length: float = 0.18
     passes: int = 3
     # Segment durations [s]: settle, reach the handle, dwell (grasp in the middle), lift,
     # transfer above the board, approach into contact, one pass, retreat.

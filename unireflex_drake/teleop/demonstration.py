@@ -1,8 +1,8 @@
-"""Run one simulated bilateral-teleoperation demonstration of Wipe (Incline) and label it."""
+"""Run one simulated bilateral-teleoperation demonstration of any task, and label it."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common import RandomGenerator
@@ -11,14 +11,16 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
 from tqdm import tqdm
 
 from ..models.arm_plant import make_arm_control_plant
 from ..station.bimanual_station import ARMS, MakeBimanualStation, arm_base_pose
 from ..pose import pose_from_transform
-from ..tasks.wipe_incline import BOARD, WIPER
+from ..tasks import TASKS
 from .labels import intent_labels, virtual_stiffness
-from .master import MasterTrajectory, sample_master, wipe_incline_script
+from .master import sample_master
+from .script import TeleopScript
 
 PHASE_I, PHASE_II, RETREAT = 1, 2, 3
 
@@ -33,6 +35,8 @@ EPISODE_FIELDS = {
     "state": (2, 14),  # proprioception [q; v]
     "gripper": (2,),  # 1 while the arm's grasp is closed
     "keypoints": None,  # (N, 3K) noisy object keypoints
+    "keypoints_true": None,  # (N, 3K) the same without noise (for success tests)
+    "object_contact_forces": None,  # (N, 3P) force on A from B per layout contact pair [N]
     "phase": (),  # 1 = Phase I, 2 = Phase II (contact), 3 = retreat
     "delta_x": (2, 3),  # labels: x_m − x_s
     "F_intent": (2, 3),  # K_virtual Δx [N]
@@ -46,14 +50,18 @@ RIGHT = ARMS.index("right")
 @dataclass
 class Demonstration:
     """One logged demonstration: ``arrays`` holds EPISODE_FIELDS; ``segment`` (N,) names the
-    master script segment of each sample; ``board_normal`` (3,) and ``held_weight`` (3,) [N]
-    (the wiper's weight, in the right wrist reading while held); ``incline_rad``."""
+    contact arm's script segment of each sample; ``contact_axis`` (3,) and ``contact_arm`` come
+    from the task's script; ``held_weight`` (3,) is the weight of what the contact arm holds
+    (in its wrist reading while held) [N]; ``info`` the sampled task variables; ``success``
+    the task's physical Phase I / Phase II tests (Phase II counts only after Phase I)."""
 
     arrays: dict[str, np.ndarray]
     segment: np.ndarray
-    board_normal: np.ndarray
+    contact_axis: np.ndarray
+    contact_arm: str
     held_weight: np.ndarray
-    incline_rad: float
+    info: dict
+    success: dict[str, float] = field(default_factory=dict)
 
     @property
     def times(self) -> np.ndarray:
@@ -64,16 +72,16 @@ class Demonstration:
         return self.arrays["phase"]
 
     def contact_normal_force(self) -> np.ndarray:
-        """(N,) normal force the board exerts on the pad, from the wrist sensor [N]."""
-        grasped = self.arrays["gripper"][:, RIGHT, None]
-        f = self.arrays["wrench"][:, RIGHT, 3:] - grasped * self.held_weight
-        return f @ self.board_normal
+        """(N,) contact force along the contact axis, from the contact arm's wrist sensor [N]."""
+        a = ARMS.index(self.contact_arm)
+        f = self.arrays["wrench"][:, a, 3:] - self.arrays["gripper"][:, a, None] * self.held_weight
+        return f @ self.contact_axis
 
     def intent_normal_force(self) -> np.ndarray:
-        """(N,) the F_intent label's normal push into the board, minus the held weight [N]."""
-        grasped = self.arrays["gripper"][:, RIGHT, None]
-        F = self.arrays["F_intent"][:, RIGHT] + grasped * self.held_weight
-        return -F @ self.board_normal
+        """(N,) the F_intent label's push against the contact axis, held weight removed [N]."""
+        a = ARMS.index(self.contact_arm)
+        F = self.arrays["F_intent"][:, a] + self.arrays["gripper"][:, a, None] * self.held_weight
+        return -F @ self.contact_axis
 
     def summary(self) -> dict:
         measured, intent = self.contact_normal_force(), self.intent_normal_force()
@@ -81,8 +89,9 @@ class Demonstration:
         dt = float(np.median(np.diff(self.times)))
         contact = measured > 1.0
         return {
+            **{f"success_{k}": v for k, v in self.success.items()},
+            **{k: float(v) for k, v in self.info.items()},
             "duration_s": float(self.times[-1]),
-            "incline_deg": float(np.rad2deg(self.incline_rad)),
             "phase_I_s": float(dt * np.count_nonzero(self.phase == PHASE_I)),
             "phase_II_s": float(dt * np.count_nonzero(phase2)),
             "max_normal_force_N": float(measured.max()),
@@ -95,29 +104,38 @@ class Demonstration:
         }
 
 
-def run_wipe_incline_demonstration(scenario, progress: bool = True) -> Demonstration:
-    """Builds the station, scripts the master, simulates the PD slave, logs and labels."""
-    cfg = scenario.teleop
-    station_cfg = scenario.station
+def run_task_demonstration(scenario, progress: bool = True) -> Demonstration:
+    """Builds the station, samples the task's master scripts, simulates the PD slaves, logs
+    every EPISODE_FIELDS signal at the fast rate and labels it."""
+    cfg, station_cfg = scenario.teleop, scenario.station
+    task = TASKS[scenario.task]
     builder = DiagramBuilder()
     station = builder.AddSystem(MakeBimanualStation(scenario, joint_pd=True))
-    layout = station.layout
+    script: TeleopScript = task.teleop_script(station.layout, getattr(scenario, scenario.task), cfg)
 
-    # 1. The master: a TCP script for the right arm, turned into a joint trajectory by IK.
-    right_plant, right_tcp = make_arm_control_plant(arm_base_pose(station_cfg, "right"))
-    X_start, segments = wipe_incline_script(layout, scenario.wipe_incline, cfg)
-    master = sample_master(X_start, segments, right_plant, right_tcp,
-                           station.initial_positions["right"], cfg.sample_period)
+    # 1. The masters: each scripted arm's TCP script, turned into a joint trajectory by IK;
+    #    an unscripted arm's master holds its start.
+    masters, q_master = {}, {}
+    for arm in ARMS:
+        plant, tcp = make_arm_control_plant(arm_base_pose(station_cfg, arm))
+        q0 = station.initial_positions[arm]
+        if arm in script.masters:
+            masters[arm] = sample_master(*script.masters[arm], plant, tcp, q0, cfg.sample_period)
+            q_master[arm] = masters[arm].q_trajectory
+        else:
+            q_master[arm] = PiecewisePolynomial(q0.reshape(7, 1))
+    t_end = max(float(m.times[-1]) for m in masters.values())
 
-    # 2. The slaves: the plant's joint PD tracks the master (right) or holds (left), on top of
-    #    gravity compensation computed from each arm's control model.
-    source = builder.AddNamedSystem("master", TrajectorySource(master.q_trajectory, 1))
-    builder.Connect(source.get_output_port(), station.GetInputPort("right.desired_state"))
-    hold = builder.AddNamedSystem("left_hold", ConstantVectorSource(
-        np.concatenate([station.initial_positions["left"], np.zeros(7)])))
-    builder.Connect(hold.get_output_port(), station.GetInputPort("left.desired_state"))
+    # 2. The slaves: the plant's joint PD tracks the master, on top of gravity compensation
+    #    computed from each arm's control model.
     control_plants = []  # InverseDynamics keeps a reference: they must outlive the simulation
     for arm in ARMS:
+        if arm in masters:
+            source = TrajectorySource(q_master[arm], 1)
+        else:
+            source = ConstantVectorSource(np.concatenate([station.initial_positions[arm], np.zeros(7)]))
+        builder.Connect(builder.AddNamedSystem(f"{arm}_master", source).get_output_port(),
+                        station.GetInputPort(f"{arm}.desired_state"))
         control_plants.append(make_arm_control_plant(arm_base_pose(station_cfg, arm))[0])
         gravity = builder.AddNamedSystem(f"{arm}_gravity_compensation", InverseDynamics(
             control_plants[-1], InverseDynamics.InverseDynamicsMode.kGravityCompensation))
@@ -125,45 +143,47 @@ def run_wipe_incline_demonstration(scenario, progress: bool = True) -> Demonstra
         builder.Connect(gravity.get_output_port(0), station.GetInputPort(f"{arm}.actuation"))
 
     # 3. Loggers at the fast rate.
-    period = cfg.log_period
-    logs = {name: LogVectorOutput(station.GetOutputPort(name), builder, period)
+    logs = {name: LogVectorOutput(station.GetOutputPort(name), builder, cfg.log_period)
             for name in [f"{arm}.{port}" for arm in ARMS for port in ("tcp_pose", "wrench", "state")]
-            + ["keypoints"]}
+            + ["keypoints", "keypoints_true", "object_contact_forces"]}
     diagram = builder.Build()
 
-    # 4. Simulate: the grasp closes in the middle of the dwell at the handle.
+    # 4. Simulate, closing and opening grasps in the middle of their script segments.
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     diagram.SetRandomContext(context, RandomGenerator(scenario.seed))
     station.initialize_grasps(context)
-    t_grasp = 0.5 * (master.segment_start("grasp") + master.segment_end("grasp"))
-    t_end = float(master.times[-1])
+    changes = sorted((0.5 * (masters[g.arm].segment_start(g.segment)
+                             + masters[g.arm].segment_end(g.segment)), g)
+                     for g in script.grasp_changes)
     simulator.Initialize()
     bar = tqdm(total=round(t_end, 3), unit="sim s", disable=not progress, desc="teleop demo",
                bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} sim s [{elapsed}<{remaining}]")
-    t = 0.0
+    t, pending = 0.0, list(changes)
     while t < t_end - 1e-9:
         t_next = min(t_end, t + 0.1)
-        if t < t_grasp <= t_next:
-            simulator.AdvanceTo(t_grasp)
-            station.set_grasp(context, "right", WIPER, True)
+        while pending and pending[0][0] <= t_next:
+            t_change, g = pending.pop(0)
+            simulator.AdvanceTo(t_change)
+            station.set_grasp(context, g.arm, g.object_name, g.active)
         simulator.AdvanceTo(t_next)
         bar.update(t_next - t)
         t = t_next
     bar.close()
-    return _assemble(scenario, station, master, logs, context, t_grasp)
+    return _assemble(scenario, station, script, masters, q_master, logs, context, changes)
 
 
-def _assemble(scenario, station, master: MasterTrajectory, logs, context, t_grasp) -> Demonstration:
-    """Turns the loggers into EPISODE_FIELDS arrays and computes the labels of both arms (the
-    left arm's master holds still: its labels are the forces it holds the board with)."""
+def _assemble(scenario, station, script, masters, q_master, logs, context, changes) -> Demonstration:
+    """Turns the loggers into EPISODE_FIELDS arrays, labels both arms (an unscripted arm's
+    labels are the forces it holds with) and runs the task's success tests."""
     data = {name: log.FindLog(context) for name, log in logs.items()}
     times = data["right.state"].sample_times()
     n = len(times)
     arrays = {"time": times}
-    for field, port in (("x_slave", "tcp_pose"), ("wrench", "wrench"), ("state", "state")):
-        arrays[field] = np.stack([data[f"{arm}.{port}"].data().T[:n] for arm in ARMS], axis=1)
-    arrays["keypoints"] = data["keypoints"].data().T[:n]
+    for field_name, port in (("x_slave", "tcp_pose"), ("wrench", "wrench"), ("state", "state")):
+        arrays[field_name] = np.stack([data[f"{arm}.{port}"].data().T[:n] for arm in ARMS], axis=1)
+    for name in ("keypoints", "keypoints_true", "object_contact_forces"):
+        arrays[name] = data[name].data().T[:n]
     stiffness = np.asarray(scenario.station.pd_stiffness, float)
     arrays["x_master"] = np.empty((n, 2, 9))
     arrays["K_virtual"] = np.empty((n, 2, 3, 3))
@@ -172,9 +192,7 @@ def _assemble(scenario, station, master: MasterTrajectory, logs, context, t_gras
         plant_context = plant.CreateDefaultContext()
         world = plant.world_frame()
         for i, t in enumerate(times):
-            q_master = (master.q_trajectory.value(t).ravel() if arm == "right"
-                        else station.initial_positions["left"])
-            plant.SetPositions(plant_context, q_master)
+            plant.SetPositions(plant_context, q_master[arm].value(t).ravel())
             arrays["x_master"][i, a] = pose_from_transform(tcp.CalcPoseInWorld(plant_context))
             plant.SetPositions(plant_context, arrays["state"][i, a, :7])
             J_v = plant.CalcJacobianTranslationalVelocity(
@@ -186,21 +204,31 @@ def _assemble(scenario, station, master: MasterTrajectory, logs, context, t_gras
                            scenario.teleop.label_epsilon)
     for name, value in labels.items():
         arrays[name] = value.reshape((n, 2) + value.shape[1:])
-    grasped = {"left": np.ones(n), "right": (times >= t_grasp).astype(float)}
-    arrays["gripper"] = np.stack([grasped[arm] for arm in ARMS], axis=1)
-    segment = np.array([master.segment[min(np.searchsorted(master.times, t), len(master.times) - 1)]
-                        for t in times])
+
+    # Grasp status per sample: the layout's start status, then each scheduled change.
     layout = station.layout
-    demo = Demonstration(
-        arrays=arrays, segment=segment,
-        board_normal=layout.object(BOARD).X_WO.rotation().matrix()[:, 2],
-        held_weight=station.plant.GetBodyByName(WIPER).default_mass() * np.array([0.0, 0.0, -9.81]),
-        incline_rad=layout.info["incline_rad"])
+    arrays["gripper"] = np.zeros((n, 2))
+    for g in layout.grasps:
+        arrays["gripper"][:, ARMS.index(g.arm)] = float(g.active_at_start)
+    for t_change, g in changes:
+        arrays["gripper"][times >= t_change, ARMS.index(g.arm)] = float(g.active)
+
+    contact_master = masters[script.contact_arm]
+    segment = contact_master.segment[np.minimum(np.searchsorted(contact_master.times, times),
+                                                len(contact_master.times) - 1)]
+    held = [g.object_name for g in layout.grasps if g.arm == script.contact_arm]
+    held_mass = sum(station.plant.GetBodyByName(name).default_mass() for name in held[:1])
+    demo = Demonstration(arrays=arrays, segment=segment, contact_axis=script.contact_axis,
+                         contact_arm=script.contact_arm,
+                         held_weight=held_mass * np.array([0.0, 0.0, -9.81]), info=dict(layout.info))
+    # Phase II: from the first contact (the ground-truth force on the task's first contact pair)
+    # in a contact segment until the retreat.
     arrays["phase"] = np.full(n, PHASE_I)
-    measured = demo.contact_normal_force()
-    in_contact_segment = np.isin(segment, ["approach", "pass"])
-    started = np.nonzero(in_contact_segment & (measured > scenario.teleop.contact_threshold))[0]
+    pair_force = np.linalg.norm(arrays["object_contact_forces"][:, :3], axis=1)
+    started = np.nonzero(np.isin(segment, script.contact_segments)
+                         & (pair_force > scenario.teleop.contact_threshold))[0]
     if len(started):
         arrays["phase"][started[0]:] = PHASE_II
     arrays["phase"][segment == "retreat"] = RETREAT
+    demo.success = TASKS[scenario.task].success(getattr(scenario, scenario.task), arrays, layout)
     return demo

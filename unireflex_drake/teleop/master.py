@@ -1,8 +1,6 @@
-"""The scripted teleoperation master: a TCP pose script, and its joint trajectory by IK.
+"""The teleoperation master: a TCP script (``script.py``) sampled into a joint trajectory by IK.
 
-The master is a kinematic copy of the slave arm. Its script goes *into* the board during the
-wipe (by ``press_depth``), which is how a human operator's force intent shows up in a
-bilateral teleoperation log: the slave is stopped by the surface, the master is not.
+The master is a kinematic copy of the slave arm.
 """
 
 from __future__ import annotations
@@ -14,66 +12,7 @@ from pydrake.math import RigidTransform
 from pydrake.trajectories import PiecewisePolynomial
 
 from ..kinematics import solve_tcp_ik
-from ..tasks.layout import TaskLayout
-from ..tasks.wipe_incline import BOARD as BOARD_NAME
-from ..tasks.wipe_incline import WIPER as WIPER_NAME
-from ..tasks.wipe_incline import WipeInclineConfig
-from .config import TeleopConfig
-
-
-@dataclass(frozen=True)
-class Segment:
-    """Move the TCP from the previous segment's end to `X_end` in `duration` seconds.
-    `depth_profile`: extra depth into the board (along −z_B) as a function of τ ∈ [0, 1]."""
-
-    name: str
-    duration: float
-    X_end: RigidTransform
-    depth_profile: object = None
-    normal: np.ndarray | None = None
-
-
-def min_jerk(tau: np.ndarray) -> np.ndarray:
-    """Minimum-jerk time scaling s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ on [0, 1]."""
-    tau = np.clip(tau, 0.0, 1.0)
-    return tau ** 3 * (10 - 15 * tau + 6 * tau ** 2)
-
-
-def wipe_incline_script(layout: TaskLayout, task: WipeInclineConfig,
-                        cfg: TeleopConfig) -> tuple[RigidTransform, list[Segment]]:
-    """The right arm's master script: reach the handle, grasp, lift (Phase I), transfer above
-    the board, approach into it, wipe `passes` times along its x axis, retreat."""
-    d = cfg.durations
-    X_WB = layout.object(BOARD_NAME).X_WO
-    X_WP = layout.object(WIPER_NAME).X_WO
-    X_grasp_tcp = layout.grasp("right", WIPER_NAME).X_TcpObject.inverse()  # TCP in P
-    X_start = layout.initial_tcp_poses["right"]
-    n_B = X_WB.rotation().matrix()[:, 2]
-    top = task.board_size[2] / 2
-
-    def on_board(x: float, depth: float) -> RigidTransform:
-        """TCP pose with the pad centre at board point (x, wipe_line_y) at `depth` below."""
-        return X_WB @ RigidTransform([x, task.wipe_line_y, top - depth]) @ X_grasp_tcp
-
-    X_grasp = X_WP @ X_grasp_tcp
-    X_lift = RigidTransform([0, 0, cfg.lift_height]) @ X_grasp
-    half = cfg.stroke_length / 2
-    X_above = RigidTransform(cfg.approach_clearance * n_B) @ on_board(-half, 0.0)
-    var = cfg.press_depth_variation
-    segments = [Segment("settle", d["settle"], X_start), Segment("reach", d["reach"], X_grasp),
-                Segment("grasp", d["grasp"], X_grasp), Segment("lift", d["lift"], X_lift),
-                Segment("transfer", d["transfer"], X_above),
-                Segment("approach", d["approach"], on_board(-half, 0.0),
-                        depth_profile=lambda s: cfg.press_depth * s, normal=n_B)]
-    for k in range(cfg.passes):
-        x_end = half if k % 2 == 0 else -half
-        segments.append(Segment(
-            "pass", d["pass"], on_board(x_end, 0.0), normal=n_B,
-            depth_profile=lambda s, k=k: cfg.press_depth * (1 + var * np.sin(np.pi * s) * (-1) ** k)))
-    X_last = on_board(half if cfg.passes % 2 == 1 else -half, 0.0)
-    segments.append(Segment("retreat", d["retreat"], RigidTransform(cfg.approach_clearance * n_B)
-                            @ X_last, depth_profile=lambda s: cfg.press_depth * (1 - s), normal=n_B))
-    return X_start, segments
+from .script import Segment, min_jerk
 
 
 @dataclass(frozen=True)
