@@ -1,64 +1,71 @@
-"""Wipe (Incline) success tests on hand-made physical states."""
+"""Wiping success tests (Wipe (Incline)) on hand-made physical states."""
 
 import numpy as np
 import pytest
-from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
-from unireflex_drake.tasks.wipe_incline import (WipeInclineConfig, pad_in_board_frame,
-                                                phase_one_success, phase_two_success,
-                                                strip_coverage)
+from unireflex_drake.tasks import wipe_incline
+from unireflex_drake.tasks.wiping import frame_from_points
 
-CFG = WipeInclineConfig()
+CFG = wipe_incline.WipeInclineConfig()
+X_WB = RigidTransform(RotationMatrix.MakeXRotation(0.3), [0.55, 0.0, 0.17])
+N_B = X_WB.rotation().matrix()[:, 2]
 
 
-def keypoints(pad_in_board: np.ndarray, incline=0.3, pad_height_world=None) -> np.ndarray:
-    """(N, 15) true keypoints for pad centres given in the frame of a board tilted by `incline`."""
-    X_WB = RigidTransform(RotationMatrix.MakeXRotation(incline), [0.55, 0.0, 0.16])
-    top = CFG.board_size[2] / 2
+def episode(pad_B: np.ndarray, force: np.ndarray, held=1.0, pad_world=None) -> dict:
+    """Arrays of a hand-made episode: the pad at board-frame points, the board pushing on it
+    with `force` along its normal."""
+    n = len(pad_B)
+    board = [X_WB @ np.asarray(p) for p in wipe_incline._board_points(CFG)]
     rows = []
-    for p in pad_in_board:
-        pad = X_WB @ (np.asarray(p) + [0, 0, top]) if pad_height_world is None else \
-            np.array([0.45, -0.25, pad_height_world])
-        rows.append(np.concatenate([pad, pad + [0, 0, 0.1], X_WB @ [0, 0, top],
-                                    X_WB @ [CFG.board_size[0] / 2, 0, top],
-                                    X_WB @ [0, CFG.board_size[1] / 2, top]]))
-    return np.array(rows)
+    for p in pad_B:
+        pad = X_WB @ np.asarray(p) if pad_world is None else np.asarray(pad_world)
+        rows.append(np.concatenate([pad, pad + [0, 0, 0.1], *board]))
+    return {"time": np.arange(n) * 0.01, "keypoints_true": np.array(rows),
+            "object_contact_forces": np.outer(force, N_B), "gripper": np.tile([1.0, held], (n, 1))}
 
 
-def sweep(n=200, y=CFG.wipe_line_y):
-    x = np.linspace(-0.09, 0.09, n)
-    return np.stack([x, np.full(n, y), np.zeros(n)], axis=1)
+def sweep(n=200, y=CFG.strip.line_y, h=0.0):
+    return np.stack([np.linspace(-0.09, 0.09, n), np.full(n, y), np.full(n, h)], axis=1)
 
 
-def test_pad_position_is_recovered_in_the_board_frame():
-    p = sweep(5)
-    np.testing.assert_allclose(pad_in_board_frame(keypoints(p)), p, atol=1e-12)
+def test_frame_fit_recovers_a_rigid_pose():
+    p_B = np.array(wipe_incline._board_points(CFG))
+    X = RigidTransform(RollPitchYaw(0.3, -0.2, 1.1), [0.1, 0.2, 0.3])
+    R, p = frame_from_points(np.array([[X @ q for q in p_B]]), p_B)
+    np.testing.assert_allclose(R[0], X.rotation().matrix(), atol=1e-12)
+    np.testing.assert_allclose(p[0], X.translation(), atol=1e-12)
 
 
 def test_a_full_sweep_with_force_in_band_succeeds():
-    kp = keypoints(sweep())
-    assert strip_coverage(CFG, kp, np.full(200, 10.0)) == 1.0
-    assert phase_two_success(CFG, kp, np.full(200, 10.0))
+    result = wipe_incline.success(CFG, episode(sweep(), np.full(200, 10.0),
+                                               pad_world=None), layout=None)
+    assert result["strip_coverage"] == 1.0
+    # …but only if the wiper was lifted first (Phase II counts after Phase I):
+    assert result["phase_I"] == 1.0 and result["phase_II"] == 1.0
 
 
-@pytest.mark.parametrize("case", ["no force", "too hard", "off the line", "half the strip"])
-def test_clear_failures(case):
+@pytest.mark.parametrize("case", ["no force", "too hard", "off the line", "half the strip",
+                                  "hovering"])
+def test_clear_phase_two_failures(case):
     pads, force = sweep(), np.full(200, 10.0)
     if case == "no force":
-        force[:] = 0.5  # hovering: touching lightly or not at all
+        force[:] = 0.5
     elif case == "too hard":
         force[:] = 80.0
     elif case == "off the line":
-        pads = sweep(y=CFG.wipe_line_y + 0.06)
+        pads = sweep(y=CFG.strip.line_y + 0.06)
+    elif case == "half the strip":
+        pads, force = pads[:90], force[:90]
     else:
-        pads = pads[:90]
-        force = force[:90]
-    assert not phase_two_success(CFG, keypoints(pads), force)
+        pads = sweep(h=0.02)  # 2 cm above the board: a force there is not the pad's
+    assert wipe_incline.success(CFG, episode(pads, force), layout=None)["phase_II"] == 0.0
 
 
-def test_lift_success_needs_the_wiper_held_and_high():
-    low, high = keypoints(sweep(3), pad_height_world=0.01), keypoints(sweep(3), pad_height_world=0.08)
-    held, free = np.ones(3), np.zeros(3)
-    assert phase_one_success(CFG, high, held)
-    assert not phase_one_success(CFG, low, held)
-    assert not phase_one_success(CFG, high, free)  # e.g. knocked into the air, not lifted
+def test_lift_needs_the_wiper_held_and_high():
+    high = episode(sweep(3), np.zeros(3), pad_world=[0.45, -0.25, 0.08])
+    low = episode(sweep(3), np.zeros(3), pad_world=[0.45, -0.25, 0.01])
+    dropped = episode(sweep(3), np.zeros(3), held=0.0, pad_world=[0.45, -0.25, 0.08])
+    assert wipe_incline.success(CFG, high, None)["phase_I"] == 1.0
+    assert wipe_incline.success(CFG, low, None)["phase_I"] == 0.0
+    assert wipe_incline.success(CFG, dropped, None)["phase_I"] == 0.0

@@ -47,10 +47,13 @@ def sample_master(X_start: RigidTransform, segments: list[Segment], control_plan
         for i in range(1, n + 1):
             tau = i / n
             s = float(min_jerk(tau))
-            p = (1 - s) * X_prev.translation() + s * seg.X_end.translation()
-            if seg.depth_profile is not None:
-                p = p - seg.depth_profile(tau) * seg.normal
-            X = RigidTransform(q_prev.slerp(s, q_next), p)
+            if seg.path is not None:
+                X = seg.path(s, tau)
+            else:
+                p = (1 - s) * X_prev.translation() + s * seg.X_end.translation()
+                if seg.depth_profile is not None:
+                    p = p - seg.depth_profile(tau) * seg.normal
+                X = RigidTransform(q_prev.slerp(s, q_next), p)
             q = solve_tcp_ik(control_plant, context, tcp, X, q, q)
             times.append(t0 + tau * seg.duration)
             poses.append(X.GetAsMatrix4())

@@ -11,14 +11,17 @@ from pydrake.math import RigidTransform
 @dataclass(frozen=True)
 class Segment:
     """Move the TCP from the previous segment's end to `X_end` in `duration` seconds
-    (min-jerk position, slerp rotation). `depth_profile(τ)`, τ ∈ [0, 1], pushes the master that
-    far beyond the pose along −`normal` (into a surface): the operator's force intent."""
+    (min-jerk position, slerp rotation). `depth_profile(τ)`, τ ∈ [0, 1] the normalised time,
+    pushes the master that far beyond the pose along −`normal` (into a surface): the operator's
+    force intent. `path(u, τ)`, if given, replaces the interpolation: the pose at min-jerk phase
+    u (for curved paths; it must end at `X_end`)."""
 
     name: str
     duration: float
     X_end: RigidTransform
     depth_profile: Callable[[float], float] | None = None
     normal: np.ndarray | None = None
+    path: Callable[[float, float], RigidTransform] | None = None
 
 
 def min_jerk(tau: np.ndarray) -> np.ndarray:
