@@ -40,14 +40,15 @@ def box_inertia_sdf(mass: float, size, com=(0.0, 0.0, 0.0)) -> str:
             f"</inertia></inertial>")
 
 
-def box_visual_sdf(name: str, size, center, rgba) -> str:
-    return (f"<visual name='{name}'><pose>{fmt(center)} 0 0 0</pose><geometry><box><size>"
+def box_visual_sdf(name: str, size, center, rgba, rpy=(0.0, 0.0, 0.0)) -> str:
+    return (f"<visual name='{name}'><pose>{fmt(center)} {fmt(rpy)}</pose><geometry><box><size>"
             f"{fmt(size)}</size></box></geometry><material><diffuse>{fmt(rgba)}</diffuse>"
             f"</material></visual>")
 
 
-def box_collision_sdf(name: str, size, center, material: ContactMaterial) -> str:
-    return (f"<collision name='{name}'><pose>{fmt(center)} 0 0 0</pose><geometry><box><size>"
+def box_collision_sdf(name: str, size, center, material: ContactMaterial,
+                      rpy=(0.0, 0.0, 0.0)) -> str:
+    return (f"<collision name='{name}'><pose>{fmt(center)} {fmt(rpy)}</pose><geometry><box><size>"
             f"{fmt(size)}</size></box></geometry>{material.sdf()}</collision>")
 
 

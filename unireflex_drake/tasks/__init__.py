@@ -7,8 +7,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import wipe_incline
+from . import wipe_curve, wipe_incline
+from . import plug_charger
 from .layout import FreeObject, GraspSpec, Keypoint, TaskLayout
+from .plug_charger import PlugChargerConfig
+from .wipe_curve import WipeCurveConfig
 from .wipe_incline import WipeInclineConfig
 
 
@@ -22,8 +25,14 @@ class TaskSpec:
     success: Callable
 
 
-TASKS = {"wipe_incline": TaskSpec(wipe_incline.make_wipe_incline_layout, wipe_incline.teleop_script,
-                                  wipe_incline.success)}
+TASKS = {
+    "plug_charger": TaskSpec(plug_charger.make_plug_charger_layout, plug_charger.teleop_script,
+                             plug_charger.success),
+    "wipe_incline": TaskSpec(wipe_incline.make_wipe_incline_layout, wipe_incline.teleop_script,
+                             wipe_incline.success),
+    "wipe_curve": TaskSpec(wipe_curve.make_wipe_curve_layout, wipe_curve.teleop_script,
+                           wipe_curve.success),
+}
 
 
 def make_task_layout(task: str, config, seed: int) -> TaskLayout:
@@ -34,4 +43,4 @@ def make_task_layout(task: str, config, seed: int) -> TaskLayout:
 
 
 __all__ = ["FreeObject", "GraspSpec", "Keypoint", "TASKS", "TaskLayout", "TaskSpec",
-           "WipeInclineConfig", "make_task_layout"]
+           "PlugChargerConfig", "WipeCurveConfig", "WipeInclineConfig", "make_task_layout"]

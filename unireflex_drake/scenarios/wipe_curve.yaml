@@ -1,0 +1,4 @@
+# One teleoperated Wipe (Curve) demonstration.
+wipe_curve_demo:
+  seed: 0
+  task: wipe_curve
