@@ -15,7 +15,8 @@ from pydrake.common.yaml import yaml_load, yaml_load_typed
 
 from .controllers_config import ControllersConfig
 from .station.bimanual_station import StationConfig
-from .tasks import TASKS, PlugChargerConfig, TaskLayout, WipeCurveConfig, WipeInclineConfig
+from .tasks import (TASKS, PeelNoteConfig, PlugChargerConfig, TaskLayout, WipeCurveConfig,
+                    WipeInclineConfig)
 from .tasks import make_task_layout as _make_task_layout
 from .teleop.config import TeleopConfig
 
@@ -38,6 +39,7 @@ class Scenario:
     wipe_incline: WipeInclineConfig = field(default_factory=WipeInclineConfig)
     plug_charger: PlugChargerConfig = field(default_factory=PlugChargerConfig)
     wipe_curve: WipeCurveConfig = field(default_factory=WipeCurveConfig)
+    peel_note: PeelNoteConfig = field(default_factory=PeelNoteConfig)
     # The simulated bilateral teleoperation that produces demonstrations and labels.
     teleop: TeleopConfig = field(default_factory=TeleopConfig)
     # Rates, gains and limits of ChunkPolicy, GruReflex, ContactGate and the VIC.

@@ -7,10 +7,11 @@ terms are those the arm's own controller would know. Objects the hand holds are 
 
 from __future__ import annotations
 
+import numpy as np
 from pydrake.math import RigidTransform
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import Frame, ModelInstanceIndex, WeldJoint
+from pydrake.multibody.tree import Frame, ModelInstanceIndex, SpatialInertia, WeldJoint
 
 from .hand import hand_sdf
 from .panda import panda_arm_sdf
@@ -30,9 +31,18 @@ def add_arm_with_hand(plant: MultibodyPlant, prefix: str,
     return arm, hand, wrist
 
 
-def make_arm_control_plant(X_WBase: RigidTransform, time_step: float = 0.0) -> tuple[MultibodyPlant, Frame]:
-    """Finalized single-arm plant (7 positions) and its TCP frame."""
+def make_arm_control_plant(X_WBase: RigidTransform, time_step: float = 0.0,
+                           payload: tuple[float, np.ndarray] | None = None) -> tuple[MultibodyPlant, Frame]:
+    """Finalized single-arm plant (7 positions) and its TCP frame. `payload` = (mass [kg],
+    centre of mass in the TCP frame [m]) adds a held load, as a robot's load setting does
+    (gravity compensation then carries it)."""
     plant = MultibodyPlant(time_step)
     _, hand, _ = add_arm_with_hand(plant, "arm", X_WBase)
+    tcp = plant.GetFrameByName("tcp", hand)
+    if payload is not None and payload[0] > 0:
+        mass, p_TcpCom = payload
+        body = plant.AddRigidBody("payload", hand, SpatialInertia.SolidSphereWithMass(
+            mass, 0.01).Shift(-np.asarray(p_TcpCom, float)))  # about the body origin (= TCP)
+        plant.WeldFrames(tcp, body.body_frame())
     plant.Finalize()
-    return plant, plant.GetFrameByName("tcp", hand)
+    return plant, tcp

@@ -99,6 +99,7 @@ class BimanualStation(Diagram):
         - observation
         - body_poses
         - object_contact_forces
+        - task_state (tasks with task physics only)
         - contact_results
         - query_object
 
@@ -193,6 +194,14 @@ class BimanualStation(Diagram):
             plant, [(objects[a], objects[b]) for a, b in layout.contact_pairs]))
         builder.Connect(plant.get_contact_results_output_port(), contact_forces.get_input_port())
         builder.ExportOutput(contact_forces.get_output_port(), "object_contact_forces")
+        if layout.force_element is not None:  # task physics, e.g. the note's adhesive
+            element = builder.AddNamedSystem("task_physics", layout.force_element(plant, objects))
+            builder.Connect(plant.get_body_poses_output_port(), element.GetInputPort("body_poses"))
+            builder.Connect(plant.get_body_spatial_velocities_output_port(),
+                            element.GetInputPort("body_spatial_velocities"))
+            builder.Connect(element.GetOutputPort("spatial_forces"),
+                            plant.get_applied_spatial_force_input_port())
+            builder.ExportOutput(element.GetOutputPort("state"), "task_state")
         builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
         builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
         builder.BuildInto(self)
@@ -219,13 +228,15 @@ class BimanualStation(Diagram):
             self.initial_positions[arm] = q
 
     def _filter_grasp_collisions(self, scene_graph, layout: TaskLayout):
-        """A hand never collides with an object it is meant to grasp (the fingers hold it)."""
+        """A hand never collides with an object it is meant to grasp (the fingers hold it), nor
+        do the layout's `no_collision` pairs."""
         manager = scene_graph.collision_filter_manager()
-        for g in layout.grasps:
+        bodies = dict(self.object_bodies, **{f"{arm}_hand": b for arm, b in self.hand_bodies.items()})
+        pairs = [(f"{g.arm}_hand", g.object_name) for g in layout.grasps] + list(layout.no_collision)
+        for a, b in pairs:
             manager.Apply(CollisionFilterDeclaration().ExcludeBetween(
-                GeometrySet(self.plant.GetCollisionGeometriesForBody(self.hand_bodies[g.arm])),
-                GeometrySet(self.plant.GetCollisionGeometriesForBody(
-                    self.object_bodies[g.object_name]))))
+                GeometrySet(self.plant.GetCollisionGeometriesForBody(bodies[a])),
+                GeometrySet(self.plant.GetCollisionGeometriesForBody(bodies[b]))))
 
     def _plant_context(self, context):
         return self.plant.GetMyMutableContextFromRoot(context)

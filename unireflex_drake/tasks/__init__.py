@@ -7,9 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import wipe_curve, wipe_incline
-from . import plug_charger
+from . import peel_note, plug_charger, wipe_curve, wipe_incline
 from .layout import FreeObject, GraspSpec, Keypoint, TaskLayout
+from .peel_note import PeelNoteConfig
 from .plug_charger import PlugChargerConfig
 from .wipe_curve import WipeCurveConfig
 from .wipe_incline import WipeInclineConfig
@@ -32,6 +32,8 @@ TASKS = {
                              wipe_incline.success),
     "wipe_curve": TaskSpec(wipe_curve.make_wipe_curve_layout, wipe_curve.teleop_script,
                            wipe_curve.success),
+    "peel_note": TaskSpec(peel_note.make_peel_note_layout, peel_note.teleop_script,
+                          peel_note.success),
 }
 
 
@@ -43,4 +45,5 @@ def make_task_layout(task: str, config, seed: int) -> TaskLayout:
 
 
 __all__ = ["FreeObject", "GraspSpec", "Keypoint", "TASKS", "TaskLayout", "TaskSpec",
-           "PlugChargerConfig", "WipeCurveConfig", "WipeInclineConfig", "make_task_layout"]
+           "PeelNoteConfig", "PlugChargerConfig", "WipeCurveConfig", "WipeInclineConfig",
+           "make_task_layout"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,7 +43,10 @@ class TaskLayout:
 
     `initial_tcp_poses` maps each arm to the TCP pose it starts at (the station solves IK);
     `contact_pairs` names the (A, B) object pairs whose contact force on A the station reports
-    for success tests; `info` holds the sampled task variables (e.g. the incline)."""
+    for success tests; `no_collision` the object pairs that never collide; `force_element(plant, object_bodies)`, if given, makes a LeafSystem of
+    task physics (inputs ``body_poses``, ``body_spatial_velocities``; outputs
+    ``spatial_forces`` — applied to the plant — and ``state``, exported as ``task_state``);
+    `info` holds the sampled task variables (e.g. the incline)."""
 
     task: str
     objects: tuple[FreeObject, ...]
@@ -50,6 +54,8 @@ class TaskLayout:
     keypoints: tuple[Keypoint, ...]
     initial_tcp_poses: dict[str, RigidTransform]
     contact_pairs: tuple[tuple[str, str], ...] = ()
+    no_collision: tuple[tuple[str, str], ...] = ()
+    force_element: Callable | None = None
     info: dict[str, float] = field(default_factory=dict)
 
     def grasp(self, arm: str, object_name: str) -> GraspSpec:

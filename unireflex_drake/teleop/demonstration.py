@@ -37,6 +37,7 @@ EPISODE_FIELDS = {
     "keypoints": None,  # (N, 3K) noisy object keypoints
     "keypoints_true": None,  # (N, 3K) the same without noise (for success tests)
     "object_contact_forces": None,  # (N, 3P) force on A from B per layout contact pair [N]
+    "task_state": None,  # (N, S) the task physics' state (e.g. the note's adhesive), S ≥ 0
     "phase": (),  # 1 = Phase I, 2 = Phase II (contact), 3 = retreat
     "delta_x": (2, 3),  # labels: x_m − x_s
     "F_intent": (2, 3),  # K_virtual Δx [N]
@@ -136,7 +137,8 @@ def run_task_demonstration(scenario, progress: bool = True) -> Demonstration:
             source = ConstantVectorSource(np.concatenate([station.initial_positions[arm], np.zeros(7)]))
         builder.Connect(builder.AddNamedSystem(f"{arm}_master", source).get_output_port(),
                         station.GetInputPort(f"{arm}.desired_state"))
-        control_plants.append(make_arm_control_plant(arm_base_pose(station_cfg, arm))[0])
+        control_plants.append(make_arm_control_plant(arm_base_pose(station_cfg, arm),
+                                                     payload=_held_at_start(station, arm))[0])
         gravity = builder.AddNamedSystem(f"{arm}_gravity_compensation", InverseDynamics(
             control_plants[-1], InverseDynamics.InverseDynamicsMode.kGravityCompensation))
         builder.Connect(station.GetOutputPort(f"{arm}.state"), gravity.get_input_port(0))
@@ -145,7 +147,8 @@ def run_task_demonstration(scenario, progress: bool = True) -> Demonstration:
     # 3. Loggers at the fast rate.
     logs = {name: LogVectorOutput(station.GetOutputPort(name), builder, cfg.log_period)
             for name in [f"{arm}.{port}" for arm in ARMS for port in ("tcp_pose", "wrench", "state")]
-            + ["keypoints", "keypoints_true", "object_contact_forces"]}
+            + ["keypoints", "keypoints_true", "object_contact_forces"]
+            + (["task_state"] if station.HasOutputPort("task_state") else [])}
     diagram = builder.Build()
 
     # 4. Simulate, closing and opening grasps in the middle of their script segments.
@@ -173,6 +176,16 @@ def run_task_demonstration(scenario, progress: bool = True) -> Demonstration:
     return _assemble(scenario, station, script, masters, q_master, logs, context, changes)
 
 
+def _held_at_start(station, arm: str) -> tuple[float, np.ndarray] | None:
+    """(mass, centre of mass in the TCP frame) of what `arm` holds from the start, if anything:
+    the slave's load setting (an object grasped later is not compensated)."""
+    for g in station.layout.grasps:
+        if g.arm == arm and g.active_at_start:
+            body = station.plant.GetBodyByName(g.object_name)
+            return body.default_mass(), g.X_TcpObject @ body.default_com()
+    return None
+
+
 def _assemble(scenario, station, script, masters, q_master, logs, context, changes) -> Demonstration:
     """Turns the loggers into EPISODE_FIELDS arrays, labels both arms (an unscripted arm's
     labels are the forces it holds with) and runs the task's success tests."""
@@ -184,6 +197,7 @@ def _assemble(scenario, station, script, masters, q_master, logs, context, chang
         arrays[field_name] = np.stack([data[f"{arm}.{port}"].data().T[:n] for arm in ARMS], axis=1)
     for name in ("keypoints", "keypoints_true", "object_contact_forces"):
         arrays[name] = data[name].data().T[:n]
+    arrays["task_state"] = data["task_state"].data().T[:n] if "task_state" in data else np.zeros((n, 0))
     stiffness = np.asarray(scenario.station.pd_stiffness, float)
     arrays["x_master"] = np.empty((n, 2, 9))
     arrays["K_virtual"] = np.empty((n, 2, 3, 3))
@@ -224,9 +238,12 @@ def _assemble(scenario, station, script, masters, q_master, logs, context, chang
     # Phase II: from the first contact (the ground-truth force on the task's first contact pair)
     # in a contact segment until the retreat.
     arrays["phase"] = np.full(n, PHASE_I)
-    pair_force = np.linalg.norm(arrays["object_contact_forces"][:, :3], axis=1)
-    started = np.nonzero(np.isin(segment, script.contact_segments)
-                         & (pair_force > scenario.teleop.contact_threshold))[0]
+    if script.engaged is not None:
+        engaged = script.engaged(arrays)
+    else:
+        engaged = np.linalg.norm(arrays["object_contact_forces"][:, :3], axis=1) \
+            > scenario.teleop.contact_threshold
+    started = np.nonzero(np.isin(segment, script.contact_segments) & engaged)[0]
     if len(started):
         arrays["phase"][started[0]:] = PHASE_II
     arrays["phase"][segment == "retreat"] = RETREAT

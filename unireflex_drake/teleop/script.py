@@ -48,8 +48,10 @@ class TeleopScript:
     `masters`: arm → (start TCP pose, segments); an arm without a script holds its start pose.
     `contact_segments`: segments in which Phase II begins at the first sample whose contact
     force on the layout's first contact pair exceeds the threshold; it ends when a segment
-    named "retreat" starts. `contact_axis` (3,): the direction the task's "normal force" is
-    reported along (force on the first object of the pair); `contact_arm`: whose wrist feels it.
+    named "retreat" starts. `engaged(arrays)`, if given, replaces that force test by the task's
+    own (N,) boolean (e.g. the note's adhesive under load). `contact_axis` (3,): the direction
+    the task's "normal force" is reported along (the force on the contact arm's hand);
+    `contact_arm`: whose wrist feels it.
     """
 
     masters: dict[str, tuple[RigidTransform, list[Segment]]]
@@ -57,3 +59,4 @@ class TeleopScript:
     contact_segments: tuple[str, ...]
     contact_axis: np.ndarray
     contact_arm: str
+    engaged: Callable[[dict], np.ndarray] | None = None
