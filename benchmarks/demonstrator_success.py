@@ -1,6 +1,9 @@
 """Success of the teleoperation demonstrator: Phase I and Phase II over many seeds per task.
 
-    python benchmarks/demonstrator_success.py [--tasks wipe_incline] [--seeds 100] [--workers 2]
+    python benchmarks/demonstrator_success.py [--tasks T ...] [--seeds 100] [--workers 2]
+
+Seeds start at 1000 (held out from the demonstration seeds 0…); a demonstration that raises
+(e.g. an unreachable layout) counts as a failure and is listed with its error.
 """
 
 import argparse
@@ -18,14 +21,18 @@ def _one(task_seed):
     from unireflex_drake.teleop import run_demonstration
 
     task, seed = task_seed
-    demo = run_demonstration(load_scenario(f"{task}_demo", override=f"{{seed: {seed}}}"),
-                             progress=False)
+    try:
+        demo = run_demonstration(load_scenario(f"{task}_demo", override=f"{{seed: {seed}}}"),
+                                 progress=False)
+    except RuntimeError as error:  # e.g. an unreachable layout: a failed demonstration
+        return task, seed, {"phase_I": 0.0, "phase_II": 0.0, "error": str(error)}
     return task, seed, demo.success
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--tasks", nargs="+", default=["wipe_incline"])
+    parser.add_argument("--tasks", nargs="+",
+                        default=["wipe_incline", "wipe_curve", "plug_charger", "peel_note"])
     parser.add_argument("--seeds", type=int, default=100)
     parser.add_argument("--seed0", type=int, default=1000, help="first seed (held out from 0..)")
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))

@@ -22,7 +22,8 @@ def solve_tcp_ik(plant: MultibodyPlant, context, tcp: Frame, X_WT: RigidTransfor
                  max_iterations: int = 200, rcond: float = 1e-4) -> np.ndarray:
     """Joint positions that put `tcp` at X_WT, starting from `q_seed`; the redundancy is spent
     pulling toward `q_posture` in the Jacobian's null space. Joint limits are respected by
-    clamping; singular directions (relative singular value below `rcond`) are not moved
+    clamping, and a joint held at a limit is frozen while the step pushes it there (an active
+    set), so the other joints take over; singular directions (relative singular value below `rcond`) are not moved
     along. Raises RuntimeError (with the residual) when it does not converge."""
     lower, upper = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
     q = np.clip(np.asarray(q_seed, float).copy(), lower, upper)
@@ -37,9 +38,16 @@ def solve_tcp_ik(plant: MultibodyPlant, context, tcp: Frame, X_WT: RigidTransfor
             return q
         J = plant.CalcJacobianSpatialVelocity(context, JacobianWrtVariable.kQDot, tcp,
                                               np.zeros(3), world, world)
-        J_pinv = np.linalg.pinv(J, rcond=rcond)
-        null = np.eye(len(q)) - J_pinv @ J
-        step = J_pinv @ e + 0.1 * null @ (q_posture - q)
+        free = np.ones(len(q), bool)
+        for _ in range(len(q)):  # active set: a joint at a limit that the step pushes on is frozen
+            J_free = J * free
+            J_pinv = np.linalg.pinv(J_free, rcond=rcond)
+            null = np.diag(free.astype(float)) - J_pinv @ J_free
+            step = J_pinv @ e + 0.1 * null @ (q_posture - q)
+            blocked = free & (((q <= lower) & (step < 0)) | ((q >= upper) & (step > 0)))
+            if not blocked.any():
+                break
+            free &= ~blocked
         q = np.clip(q + step, lower, upper)
     raise RuntimeError(f"TCP inverse kinematics did not converge: residual {err:.3g} > {tol:g} "
                        f"for target p={X_WT.translation().tolist()}")

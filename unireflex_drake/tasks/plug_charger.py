@@ -116,7 +116,8 @@ class PlugChargerConfig:
         if not self.plug_size[2] < self.socket_depth < self.socket_block_size[2]:
             raise ValueError(f"plug_charger needs plug length < socket_depth < block height (the "
                              f"shoulder seats, the tip never bottoms out); got "
-                             f"{self.plug_size[2]}, {self.socket_depth}, {self.socket_block_size[2]}")
+                             f"{self.plug_size[2]}, {self.socket_depth}, "
+                             f"{self.socket_block_size[2]}")
         if self.plug_size[2] < self.insertion_success * self.socket_depth:
             raise ValueError(f"plug_charger: a plug of length {self.plug_size[2]} cannot reach "
                              f"insertion_success × socket_depth = "
@@ -130,10 +131,10 @@ class PlugChargerConfig:
         if min(self.socket_mass, self.charger_mass, self.plug_modulus, self.body_modulus) <= 0 \
                 or self.dissipation < 0 or not 0 <= self.friction[1] <= self.friction[0]:
             raise ValueError(f"plug_charger needs positive masses and moduli, dissipation >= 0 and "
-                             f"0 <= dynamic <= static friction; got socket_mass={self.socket_mass}, "
-                             f"charger_mass={self.charger_mass}, plug_modulus={self.plug_modulus}, "
-                             f"body_modulus={self.body_modulus}, dissipation={self.dissipation}, "
-                             f"friction={self.friction}")
+                             f"0 <= dynamic <= static friction; got "
+                             f"socket_mass={self.socket_mass}, charger_mass={self.charger_mass}, "
+                             f"plug_modulus={self.plug_modulus}, body_modulus={self.body_modulus}, "
+                             f"dissipation={self.dissipation}, friction={self.friction}")
         if not 0 < self.insertion_success <= 1 or not 0 < self.max_axis_angle_deg < 90 \
                 or not self.lift_success_height > 0:
             raise ValueError(f"plug_charger needs 0 < insertion_success <= 1, 0 < "
@@ -154,7 +155,8 @@ class PlugChargerConfig:
                 or self.retreat_height <= 0:
             raise ValueError(f"plug_charger needs 0 < hover_clearance < approach_clearance and "
                              f"positive lift_height, retreat_height; got {self.hover_clearance}, "
-                             f"{self.approach_clearance}, {self.lift_height}, {self.retreat_height}")
+                             f"{self.approach_clearance}, {self.lift_height}, "
+                             f"{self.retreat_height}")
 
     @property
     def hole_size(self) -> tuple[float, float, float]:

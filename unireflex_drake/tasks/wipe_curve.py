@@ -28,7 +28,7 @@ class WipeCurveConfig:
     # Arc radius R of the board's top surface, uniform in [min, max] [m] (curvature 1/R).
     radius: list[float] = field(default_factory=lambda: [0.25, 0.6])
     # Apex of the top surface: nominal and half-width of its uniform jitter [m].
-    apex: list[float] = field(default_factory=lambda: [0.55, 0.0, 0.17])
+    apex: list[float] = field(default_factory=lambda: [0.48, 0.0, 0.17])
     apex_jitter: list[float] = field(default_factory=lambda: [0.03, 0.03, 0.02])
     # Board arc length (along x), width (y) and thickness [m], mass [kg], facets.
     board_size: list[float] = field(default_factory=lambda: [0.30, 0.24, 0.015])
