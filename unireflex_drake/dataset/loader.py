@@ -38,7 +38,8 @@ from .store import EpisodeStore, array_digest
 ARMS = ("left", "right")  # axis 1 of every per-arm field (station.bimanual_station.ARMS)
 # Defaults of controllers.policy (ChunkPolicyConfig) and the backbones' horizon T_slow.
 ACTION_PERIOD, EXECUTE_STEPS, HORIZON = 0.1, 8, 16
-STAGE2_FEEDBACK = ("wrench", "x_slave", "state")
+# The reflex's feedback e_t (diagram.FEEDBACK_PORTS): wrenches, TCP poses, TCP velocities.
+STAGE2_FEEDBACK = ("wrench", "x_slave", "tcp_velocity")
 
 
 class CorruptEpisodeError(Exception):

@@ -31,6 +31,7 @@ EPISODE_FIELDS = {
     "time": (),  # (N,) [s]
     "x_master": (2, 9),  # master TCP poses (pose.py layout)
     "x_slave": (2, 9),  # slave (robot) TCP poses
+    "tcp_velocity": (2, 6),  # slave TCP spatial velocities [ω; v], world frame
     "wrench": (2, 6),  # compensated wrist wrenches [τ; f], world frame
     "state": (2, 14),  # proprioception [q; v]
     "gripper": (2,),  # 1 while the arm's grasp is closed
@@ -146,7 +147,8 @@ def run_task_demonstration(scenario, progress: bool = True) -> Demonstration:
 
     # 3. Loggers at the fast rate.
     logs = {name: LogVectorOutput(station.GetOutputPort(name), builder, cfg.log_period)
-            for name in [f"{arm}.{port}" for arm in ARMS for port in ("tcp_pose", "wrench", "state")]
+            for name in [f"{arm}.{port}" for arm in ARMS
+                         for port in ("tcp_pose", "tcp_velocity", "wrench", "state")]
             + ["keypoints", "keypoints_true", "object_contact_forces"]
             + (["task_state"] if station.HasOutputPort("task_state") else [])}
     diagram = builder.Build()
@@ -193,7 +195,8 @@ def _assemble(scenario, station, script, masters, q_master, logs, context, chang
     times = data["right.state"].sample_times()
     n = len(times)
     arrays = {"time": times}
-    for field_name, port in (("x_slave", "tcp_pose"), ("wrench", "wrench"), ("state", "state")):
+    for field_name, port in (("x_slave", "tcp_pose"), ("tcp_velocity", "tcp_velocity"),
+                             ("wrench", "wrench"), ("state", "state")):
         arrays[field_name] = np.stack([data[f"{arm}.{port}"].data().T[:n] for arm in ARMS], axis=1)
     for name in ("keypoints", "keypoints_true", "object_contact_forces"):
         arrays[name] = data[name].data().T[:n]
