@@ -234,8 +234,8 @@ def test_store_with_other_schema_is_refused(store_copy):
     fields = dict(EPISODE_FIELDS, wrench=(2, 3))
     with pytest.raises(SchemaMismatchError, match=r"wrench: \[2, 6\] vs \[2, 3\]"):
         EpisodeStore(store_copy, fields=fields)
-    with pytest.raises(SchemaMismatchError, match="tcp_velocity: absent vs"):
-        EpisodeStore(store_copy, fields=dict(EPISODE_FIELDS, tcp_velocity=(2, 6)))
+    with pytest.raises(SchemaMismatchError, match="joint_torque: absent vs"):
+        EpisodeStore(store_copy, fields=dict(EPISODE_FIELDS, joint_torque=(2, 7)))
     root = EpisodeStore(store_copy).root
     meta = dict(root.attrs["unireflex_dataset"], schema_version=0)
     root.update_attributes({"unireflex_dataset": meta})
