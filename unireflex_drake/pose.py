@@ -34,21 +34,37 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      a[0] * b[1] - a[1] * b[0]])
 
 
-def rotation_from_6d(r6d: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation matrix from a 6-D rotation by Gram-Schmidt; raises on degenerate input."""
-    a, b = np.asarray(r6d[:3], float), np.asarray(r6d[3:6], float)
-    na = math.sqrt(a @ a)
+# The rotation helpers run at every control step (1 kHz per arm): they do their arithmetic on
+# Python floats taken with one .tolist(): ~2 µs per call, where numpy ops on 3-vectors cost
+# 6-10 µs.
+def _gram_schmidt(r6d) -> tuple[tuple, tuple, tuple]:
+    """Columns (x, y, x × y) of the rotation of a 6-D rotation, as float triples."""
+    a0, a1, a2, b0, b1, b2 = np.asarray(r6d[:6], float).tolist()
+    na = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
     if not na > 1e-9:
         raise ValueError(f"6-D rotation {np.asarray(r6d).tolist()} has a zero first column")
-    x = a / na
-    b = b - x * (x @ b)
-    nb = math.sqrt(b @ b)
+    x0, x1, x2 = a0 / na, a1 / na, a2 / na
+    d = x0 * b0 + x1 * b1 + x2 * b2
+    b0, b1, b2 = b0 - x0 * d, b1 - x1 * d, b2 - x2 * d
+    nb = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
     if not nb > 1e-9:
         raise ValueError(f"6-D rotation {np.asarray(r6d).tolist()} has parallel columns")
-    y = b / nb
-    R = np.empty((3, 3))
-    R[:, 0], R[:, 1], R[:, 2] = x, y, cross(x, y)
-    return R
+    y0, y1, y2 = b0 / nb, b1 / nb, b2 / nb
+    return (x0, x1, x2), (y0, y1, y2), (x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0)
+
+
+def _axis_angle(R) -> list[float]:
+    """Axis-angle vector of a rotation matrix given as 3 rows of floats (angle below π)."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
+    angle = math.acos(min(1.0, max(-1.0, 0.5 * (r00 + r11 + r22 - 1.0))))
+    # (R − Rᵀ)/2 = sin(θ)·[axis]×; below 1e-6 rad, sin(θ)·axis ≈ θ·axis.
+    scale = 0.5 if angle < 1e-6 else 0.5 * angle / math.sin(angle)
+    return [scale * (r21 - r12), scale * (r02 - r20), scale * (r10 - r01)]
+
+
+def rotation_from_6d(r6d: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation matrix from a 6-D rotation by Gram-Schmidt; raises on degenerate input."""
+    return np.array(_gram_schmidt(r6d)).T
 
 
 def transform_from_pose(pose: np.ndarray) -> RigidTransform:
@@ -62,11 +78,15 @@ def transform_from_pose(pose: np.ndarray) -> RigidTransform:
 def rotation_error(R_desired: np.ndarray, R_actual: np.ndarray) -> np.ndarray:
     """(3,) axis-angle vector (world frame) of R_desired · R_actualᵀ: the rotation that takes the
     actual orientation to the desired one. Exact for any angle below π."""
-    R_err = R_desired @ R_actual.T
-    cos = min(1.0, max(-1.0, 0.5 * (R_err[0, 0] + R_err[1, 1] + R_err[2, 2] - 1.0)))
-    angle = math.acos(cos)
-    axis_sin = 0.5 * np.array([R_err[2, 1] - R_err[1, 2], R_err[0, 2] - R_err[2, 0],
-                               R_err[1, 0] - R_err[0, 1]])
-    if angle < 1e-6:
-        return axis_sin  # sin(θ)·axis ≈ θ·axis
-    return axis_sin * (angle / math.sin(angle))
+    return np.array(_axis_angle((R_desired @ R_actual.T).tolist()))
+
+
+def pose_error(pose: np.ndarray, X_WA: np.ndarray) -> np.ndarray:
+    """(6,) ``[rotation error; position error]`` (world frame) that takes the actual pose X_WA,
+    a 3×4 ``[R | p]`` matrix (``RigidTransform.GetAsMatrix34()``), to the target pose vector
+    `pose` (9,): the same as ``rotation_error`` of ``rotation_from_6d`` and a difference."""
+    x, y, z = _gram_schmidt(pose[ROTATION_6D])
+    A = X_WA.tolist()  # rows [R_i0, R_i1, R_i2, p_i]
+    R_err = [[xi * a[0] + yi * a[1] + zi * a[2] for a in A] for xi, yi, zi in zip(x, y, z)]
+    p0, p1, p2 = np.asarray(pose[POSITION], float).tolist()
+    return np.array(_axis_angle(R_err) + [p0 - A[0][3], p1 - A[1][3], p2 - A[2][3]])

@@ -8,7 +8,7 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.math import SpatialForce, SpatialVelocity
 from pydrake.systems.framework import LeafSystem
 
-from ..pose import POSE_DIM, cross, pose_from_transform
+from ..pose import POSE_DIM, cross
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 
@@ -63,27 +63,36 @@ class ArmSensors(LeafSystem):
         self.DeclareVectorOutputPort("tcp_velocity", 6, self._calc_tcp_velocity,
                                      {self._poses.ticket(), self._velocities.ticket()})
 
-    def _raw(self, context) -> tuple[np.ndarray, np.ndarray]:
-        R_WH = self._poses.Eval(context)[self._hand].rotation().matrix()
-        F = self._reactions.Eval(context)[self._wrist]  # on the hand, in the hand frame
-        return -R_WH @ F.rotational(), -R_WH @ F.translational()
+    # These run at 1 kHz (the gates read ``wrench``). Each Eval of an abstract port converts the
+    # whole std::vector to a Python list (~6 µs for ~20 entries), so each calc evaluates each
+    # port once, and the rotation is applied to [τ f] in one matmul (~28 → ~20 µs per
+    # wrench, hot).
+    def _hand_pose(self, context) -> np.ndarray:
+        """(3, 4) [R_WH | p_WH] of the hand."""
+        return self._poses.Eval(context)[self._hand].GetAsMatrix34()
+
+    def _raw(self, R_WH: np.ndarray, context) -> np.ndarray:
+        """(6,) raw sensor wrench −F in the world frame."""
+        F = self._reactions.Eval(context)[self._wrist].get_coeffs()  # [τ; f] on the hand, H frame
+        return -(F.reshape(2, 3) @ R_WH.T).ravel()  # rows (R τ)ᵀ, (R f)ᵀ
 
     def _calc_wrench_raw(self, context, output):
-        torque, force = self._raw(context)
-        output.SetFromVector(np.concatenate([torque, force]))
+        output.SetFromVector(self._raw(self._hand_pose(context)[:, :3], context))
 
     def _calc_wrench(self, context, output):
-        torque, force = self._raw(context)
-        R_WH = self._poses.Eval(context)[self._hand].rotation().matrix()
-        weight_torque = cross(R_WH @ self._p_HCom, self._hand_weight)
-        output.SetFromVector(np.concatenate([torque - weight_torque, force - self._hand_weight]))
+        R_WH = self._hand_pose(context)[:, :3]
+        wrench = self._raw(R_WH, context)
+        wrench[:3] -= cross(R_WH @ self._p_HCom, self._hand_weight)
+        wrench[3:] -= self._hand_weight
+        output.SetFromVector(wrench)
 
     def _calc_tcp_pose(self, context, output):
-        X_WH = self._poses.Eval(context)[self._hand]
-        output.SetFromVector(pose_from_transform(X_WH @ RigidTransform(self._p_HTcp)))
+        X_WH = self._hand_pose(context)
+        p_WTcp = X_WH[:, 3] + X_WH[:, :3] @ self._p_HTcp
+        output.SetFromVector(np.concatenate((p_WTcp, X_WH[:, 0], X_WH[:, 1])))  # pose.py layout
 
     def _calc_tcp_velocity(self, context, output):
-        R_WH = self._poses.Eval(context)[self._hand].rotation().matrix()
-        V = self._velocities.Eval(context)[self._hand]
-        w = V.rotational()
-        output.SetFromVector(np.concatenate([w, V.translational() + cross(w, R_WH @ self._p_HTcp)]))
+        R_WH = self._hand_pose(context)[:, :3]
+        V = self._velocities.Eval(context)[self._hand].get_coeffs()  # [ω; v] of Ho, world frame
+        w = V[:3]
+        output.SetFromVector(np.concatenate((w, V[3:] + cross(w, R_WH @ self._p_HTcp))))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
@@ -126,9 +128,11 @@ class ChunkPolicy(LeafSystem):
                                                     self._on_promote)
 
     # ---- outputs ------------------------------------------------------------------------------
+    # These run at every plant step (the pose targets depend on time): Python scalars, no numpy
+    # scalars (~12 instead of ~16 µs per pose target right after a plant step).
     def _index(self, context: Context) -> int:
-        t_active = context.get_discrete_state(self._meta).value()[_T_ACTIVE]
-        k = int(np.floor((context.get_time() - t_active) / self._action_period + _EPS))
+        t_active = context.get_discrete_state(self._meta).GetAtIndex(_T_ACTIVE)
+        k = math.floor((context.get_time() - t_active) / self._action_period + _EPS)
         return min(max(k, 0), self._T - 1)
 
     def _action(self, context: Context) -> np.ndarray:

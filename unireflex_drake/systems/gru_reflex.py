@@ -53,6 +53,8 @@ class GruReflex(LeafSystem):
         self.set_name("gru_reflex")
         self._net = network.eval()
         self._dtype = next(network.parameters()).dtype
+        self._np_dtype = {torch.float16: np.float16, torch.float32: np.float32,
+                          torch.float64: np.float64}.get(self._dtype)
         self._T, self._H, self._hidden = network.horizon, network.latent_dim, network.hidden_dim
         self.period = float(period)
 
@@ -82,28 +84,39 @@ class GruReflex(LeafSystem):
     def _inputs(self, context: Context) -> dict[str, np.ndarray]:
         values = {name: port.Eval(context) for name, port in self._ports.items()}
         for name, v in values.items():
-            bad = np.flatnonzero(~np.isfinite(v))
-            if bad.size:
+            if not np.isfinite(v).all():
+                bad = np.flatnonzero(~np.isfinite(v))
                 raise RuntimeError(f"{self.get_name()}: input port '{name}' has non-finite entries at "
                                    f"indices {bad.tolist()[:10]} (t={context.get_time()})")
         return values
 
-    def _tensor(self, x: np.ndarray) -> torch.Tensor:
-        return torch.tensor(x, dtype=self._dtype)  # a copy: Drake's arrays are read-only
+    def _tensor(self, x: np.ndarray, *shape: int) -> torch.Tensor:
+        """A new tensor of the network's dtype and `shape` (Drake's arrays are read-only).
+
+        numpy casts and reshapes, so torch makes one op: right after a plant step each torch op
+        costs ~15-30 µs (its dispatcher is out of cache); this halved the conversions (~150 →
+        ~75 µs per update)."""
+        if self._np_dtype is None:  # e.g. bfloat16, which numpy lacks
+            return torch.tensor(x, dtype=self._dtype).view(*shape)
+        return torch.from_numpy(np.array(x, self._np_dtype).reshape(shape))
+
+    def _numpy(self, x: torch.Tensor) -> np.ndarray:
+        """(n,) numpy of a (1, n) network output; Drake casts it to float64 when storing it."""
+        return (x.numpy() if self._np_dtype is not None else x.to(torch.float64).numpy())[0]
 
     def _on_step(self, context: Context, state: DiscreteValues):
         u = self._inputs(context)
         step, last_count = context.get_discrete_state(self._meta).value()
         count = u["chunk_count"][0]
         with torch.inference_mode():
-            z = self._tensor(u["z"]).view(1, self._T, self._H)  # (1, T, H)
+            z = self._tensor(u["z"], 1, self._T, self._H)  # (1, T, H)
             if count != last_count:
-                pose = self._tensor(u["pose"]).unsqueeze(0)  # (1, P)
+                pose = self._tensor(u["pose"], 1, -1)  # (1, P)
                 h_prev, step = self._net.initial_hidden(z, pose), 0
             else:
-                h_prev = self._tensor(context.get_discrete_state(self._h).value()).unsqueeze(0)
-            feedback = self._tensor(u["feedback"]).unsqueeze(0)  # (1, F)
-            out, h = self._net.step(z, feedback, torch.tensor([int(step)]), h_prev)
-        state.set_value(self._h, h[0].to(torch.float64).numpy())
-        state.set_value(self._out, out[0].to(torch.float64).numpy())
+                h_prev = self._tensor(context.get_discrete_state(self._h).value(), 1, -1)
+            feedback = self._tensor(u["feedback"], 1, -1)  # (1, F)
+            out, h = self._net.step(z, feedback, torch.from_numpy(np.array([int(step)])), h_prev)
+        state.set_value(self._h, self._numpy(h))
+        state.set_value(self._out, self._numpy(out))
         state.set_value(self._meta, np.array([step + 1.0, count]))

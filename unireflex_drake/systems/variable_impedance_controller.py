@@ -5,12 +5,13 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from pydrake.math import inv
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import Frame, JacobianWrtVariable
 from pydrake.systems.framework import LeafSystem
 
 from ..models.panda import TORQUE_LIMIT
-from ..pose import POSE_DIM, POSITION, ROTATION_6D, rotation_error, rotation_from_6d
+from ..pose import POSE_DIM, pose_error
 
 
 @dataclass
@@ -115,11 +116,11 @@ class VariableImpedanceController(LeafSystem):
                              f"{control_plant.num_positions()} and {control_plant.num_velocities()}")
         self._plant, self._tcp, self._params = control_plant, tcp_frame, params
         self._scratch = control_plant.CreateDefaultContext()
-        self._origin = np.zeros(3)
+        self._origin, self._world = np.zeros(3), control_plant.world_frame()
         self._q_nominal = np.asarray(q_nominal, float).reshape(7)
         self._tau_max = TORQUE_LIMIT * params.torque_limit_scale
-        self._k_base = np.asarray(params.k_base, float)
-        self._k_rot = np.asarray(params.k_rotational, float)
+        self._k_base = [float(k) for k in params.k_base]
+        self._k_rot = [float(k) for k in params.k_rotational]
         self._state = self.DeclareVectorInputPort("state", 14)
         self._pose_target = self.DeclareVectorInputPort("pose_target", POSE_DIM)
         self._x_reflex = self.DeclareVectorInputPort("x_reflex", POSE_DIM)
@@ -133,65 +134,77 @@ class VariableImpedanceController(LeafSystem):
              self._F_ref.ticket()})
 
     # --- the law, split so tests and the stiffness port reuse each piece ---
+    # It runs at every plant step for each arm, so it is written for few numpy/pydrake calls:
+    # each costs ~1-3 µs hot but 3-4x that right after a plant step (the SAP solve has evicted
+    # their code and data from the 2 MB L2), which is the state every call here meets. Scalars
+    # and 3-vectors are Python floats, and the Phase I path skips the reflex ports. Measured per
+    # call: ~130 → ~90 µs hot, ~375 → ~240 µs right after a plant step (inputs included).
     def _gate_and_reflex(self, context):
-        """(g, x_reflex, F_ref, Φ_K) with the safe hold applied."""
+        """(g, x_reflex, F_ref, Φ_K) with the safe hold applied. g = 0 (or a safe hold) gives
+        (0, None, None, None): the Phase I law reads none of the reflex outputs, so they are not
+        evaluated then."""
         g = self._gate.Eval(context)[0]
+        if not g > 0.0:  # g <= 0 or NaN
+            return 0.0, None, None, None
         x_reflex, F_ref, Phi_K = (self._x_reflex.Eval(context), self._F_ref.Eval(context),
                                   self._Phi_K.Eval(context))
-        if not (np.isfinite(g) and np.isfinite(x_reflex).all() and np.isfinite(F_ref).all()
+        if not (math.isfinite(g) and np.isfinite(x_reflex).all() and np.isfinite(F_ref).all()
                 and np.isfinite(Phi_K).all()):
-            return 0.0, None, np.zeros(3), np.zeros(3)
-        return min(max(g, 0.0), 1.0), x_reflex, F_ref, Phi_K
+            return 0.0, None, None, None
+        return min(g, 1.0), x_reflex, F_ref, Phi_K
 
-    def stiffness(self, g: float, Phi_K: np.ndarray) -> np.ndarray:
-        """(6,) diagonal of K(t): [rotational (3); translational (3)]."""
+    def stiffness(self, g: float, Phi_K: np.ndarray | None) -> np.ndarray:
+        """(6,) diagonal of K(t): [rotational (3); translational (3)]. Φ_K may be None if g = 0."""
         p = self._params
-        k_phase2 = p.k_min + (p.k_max - p.k_min) * np.clip(Phi_K, 0.0, 1.0)
-        k_trans = np.clip((1.0 - g) * self._k_base + g * k_phase2, *p.k_bounds)
-        return np.concatenate([self._k_rot, k_trans])
+        lower, upper = p.k_bounds
+        phi = (0.0, 0.0, 0.0) if g == 0.0 else np.asarray(Phi_K, float).tolist()
+        k_phase2 = [p.k_min + (p.k_max - p.k_min) * min(max(f, 0.0), 1.0) for f in phi]
+        k_trans = [min(max((1.0 - g) * k1 + g * k2, lower), upper)
+                   for k1, k2 in zip(self._k_base, k_phase2)]
+        return np.array(self._k_rot + k_trans)
 
     def _calc_stiffness_output(self, context, output):
         g, _, _, Phi_K = self._gate_and_reflex(context)
         output.SetFromVector(self.stiffness(g, Phi_K))
 
-    def _calc_torque(self, context, output):
-        x = self._state.Eval(context)
-        target = self._pose_target.Eval(context)
+    def _raise_non_finite(self, context, x, target):
         for port, value in ((self._state, x), (self._pose_target, target)):
             if not np.isfinite(value).all():
                 raise RuntimeError(f"{self.get_name()}: input port '{port.get_name()}' is not "
                                    f"finite at t={context.get_time():.4f}: {value.tolist()}")
+
+    def _calc_torque(self, context, output):
+        x = self._state.Eval(context)
+        target = self._pose_target.Eval(context)
+        if not (np.isfinite(x).all() and np.isfinite(target).all()):
+            self._raise_non_finite(context, x, target)
         g, x_reflex, F_ref, Phi_K = self._gate_and_reflex(context)
         plant, ctx, p = self._plant, self._scratch, self._params
         plant.SetPositionsAndVelocities(ctx, x)
-        q, v = x[:7], x[7:]
-        world = plant.world_frame()
-        X = self._tcp.CalcPoseInWorld(ctx)
-        R, pos = X.rotation().matrix(), X.translation()
+        q, v, world = x[:7], x[7:], self._world
+        X = self._tcp.CalcPoseInWorld(ctx).GetAsMatrix34()  # [R | p] of the TCP, world frame
         J = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, self._tcp,
                                               self._origin, world, world)  # (6, 7) [ω; v]
         tau_posture = p.nullspace_stiffness * (self._q_nominal - q) - p.nullspace_damping * v
-        # One solve gives M⁻¹Jᵀ (7, 6) and M⁻¹τ_posture (7,).
-        M_inv_rhs = np.linalg.solve(plant.CalcMassMatrix(ctx), np.column_stack([J.T, tau_posture]))
-        Lambda_inv = J @ M_inv_rhs[:, :6]  # (J M⁻¹ Jᵀ) = Λ⁻¹, (6, 6)
+        # Drake's (Eigen's) inverse: ~3 µs per call, where np.linalg.inv/solve cost ~8 µs hot
+        # and ~33 µs right after a plant step (LAPACK code no longer in cache); ~12 µs there.
+        M_inv = inv(plant.CalcMassMatrix(ctx))  # (7, 7)
+        Lambda_inv = J @ M_inv @ J.T  # (J M⁻¹ Jᵀ) = Λ⁻¹, (6, 6)
 
-        error = np.empty(6)
-        error[:3] = rotation_error(rotation_from_6d(target[ROTATION_6D]), R)
-        error[3:] = target[POSITION] - pos
+        error = pose_error(target, X)  # x̃ (6,) [rotation; position]
         if g > 0.0:
-            error *= 1.0 - g
-            error[:3] += g * rotation_error(rotation_from_6d(x_reflex[ROTATION_6D]), R)
-            error[3:] += g * (x_reflex[POSITION] - pos)
+            error = (1.0 - g) * error + g * pose_error(x_reflex, X)
         k = self.stiffness(g, Phi_K)
         F = k * error - critical_damping(k, Lambda_inv, p.damping_ratio) @ (J @ v)
-        norm = math.sqrt(F_ref @ F_ref)
-        if norm > p.force_limit:
-            F_ref = F_ref * (p.force_limit / norm)
-        F[3:] += g * F_ref
+        if g > 0.0:
+            f0, f1, f2 = F_ref.tolist()
+            norm = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+            scale = g * min(1.0, p.force_limit / norm) if norm > 0.0 else 0.0  # ‖F_ref‖ clamp
+            F[3:] += [scale * f0, scale * f1, scale * f2]
 
         # Null-space posture: (I − Jᵀ J̄ᵀ) τ_posture with J̄ = M⁻¹JᵀΛ, J̄ᵀτ = Λ J M⁻¹ τ.
-        tau = J.T @ (F - np.linalg.solve(Lambda_inv, J @ M_inv_rhs[:, 6])) + tau_posture
+        tau = J.T @ (F - inv(Lambda_inv) @ (J @ (M_inv @ tau_posture))) + tau_posture
         tau -= plant.CalcGravityGeneralizedForces(ctx)
         if p.coriolis_compensation:
             tau += plant.CalcBiasTerm(ctx)
-        output.SetFromVector(np.clip(tau, -self._tau_max, self._tau_max))
+        output.SetFromVector(np.minimum(np.maximum(tau, -self._tau_max), self._tau_max))
