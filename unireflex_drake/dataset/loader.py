@@ -27,6 +27,7 @@ With P = action_period / dt fast samples per action (dt = the episode's log peri
 from __future__ import annotations
 
 import warnings
+import abc
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -199,7 +200,7 @@ def _require(episodes: Sequence[Episode], names: Iterable[str]) -> None:
             raise KeyError(f"episode {e.id} was loaded without field(s) {missing} (load(fields=...))")
 
 
-class _Windows:
+class _Windows(abc.ABC):
     """Shared indexing: ``index`` (W, 2) rows of (episode position, start sample)."""
 
     index: np.ndarray
@@ -207,8 +208,9 @@ class _Windows:
     def __len__(self) -> int:
         return len(self.index)
 
+    @abc.abstractmethod
     def __getitem__(self, i: int) -> dict[str, np.ndarray]:
-        raise NotImplementedError
+        """Window `i` as a dict of arrays."""
 
     def stack(self, indices: Sequence[int] | None = None) -> dict[str, np.ndarray]:
         """The windows `indices` (default all) stacked along a new first axis."""

@@ -31,7 +31,7 @@ class PeelNoteConfig:
     # Support incline about the world x axis, uniform in [min, max] [deg].
     incline_deg: list[float] = field(default_factory=lambda: [0.0, 15.0])
     # Centre of the support's top face: nominal and half-width of its uniform jitter [m].
-    support_center: list[float] = field(default_factory=lambda: [0.55, 0.0, 0.15])
+    support_center: list[float] = field(default_factory=lambda: [0.48, 0.0, 0.15])
     support_center_jitter: list[float] = field(default_factory=lambda: [0.03, 0.03, 0.02])
     support_size: list[float] = field(default_factory=lambda: [0.20, 0.16, 0.03])
     support_mass: float = 1.0
