@@ -73,6 +73,12 @@ class TaskLayout:
                        f"{[o.name for o in self.objects]}")
 
 
+def face_points(size) -> tuple:
+    """Three keypoints of a box's top face in a frame at its centre: the centre, the middle of
+    the +x edge and the middle of the +y edge (enough to recover the face's pose)."""
+    return ((0.0, 0.0, 0.0), (size[0] / 2, 0.0, 0.0), (0.0, size[1] / 2, 0.0))
+
+
 def uniform_in(rng: np.random.Generator, center, half_width) -> np.ndarray:
     """Uniform sample in the box center ± half_width."""
     center, half_width = np.asarray(center, float), np.asarray(half_width, float)

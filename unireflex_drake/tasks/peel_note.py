@@ -18,7 +18,7 @@ from ..models.sdf import (ContactMaterial, box_collision_sdf, box_inertia_sdf, b
                           model_sdf)
 from ..station.adhesion import Adhesion, AdhesionParams
 from ..teleop.script import GraspChange, Segment, TeleopScript
-from .layout import FreeObject, GraspSpec, Keypoint, TaskLayout, uniform_in
+from .layout import FreeObject, GraspSpec, Keypoint, TaskLayout, face_points, uniform_in
 from .wiping import TOOL_DOWN, frame_from_points
 
 SUPPORT, NOTE = "support", "note"
@@ -110,8 +110,8 @@ def _bond_points(cfg: PeelNoteConfig) -> np.ndarray:
 
 
 def _support_points(cfg: PeelNoteConfig) -> tuple:
-    sx, sy, _ = cfg.support_size
-    return ((0.0, 0.0, 0.0), (sx / 2, 0.0, 0.0), (0.0, sy / 2, 0.0))
+    """Support keypoints in S: top centre, +x edge, +y edge."""
+    return face_points(cfg.support_size)
 
 
 def make_peel_note_layout(cfg: PeelNoteConfig, rng: np.random.Generator) -> TaskLayout:

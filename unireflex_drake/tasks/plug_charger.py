@@ -20,7 +20,7 @@ from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
 from ..models.sdf import ContactMaterial, box_collision_sdf, box_inertia_sdf, box_visual_sdf, model_sdf
 from ..teleop.script import GraspChange, Segment, TeleopScript
-from .layout import FreeObject, GraspSpec, Keypoint, TaskLayout, uniform_in
+from .layout import FreeObject, GraspSpec, Keypoint, TaskLayout, face_points, uniform_in
 
 SOCKET, CHARGER = "socket", "charger"
 # Hands approach from above: the TCP's z axis points down into the object (RotX(π)).
@@ -223,8 +223,7 @@ def _charger_sdf(cfg: PlugChargerConfig) -> str:
 
 def _socket_points(cfg: PlugChargerConfig) -> tuple:
     """Socket keypoints in S: mouth centre, +x edge, +y edge of the block's face."""
-    bx, by, _ = cfg.socket_block_size
-    return ((0.0, 0.0, 0.0), (bx / 2, 0.0, 0.0), (0.0, by / 2, 0.0))
+    return face_points(cfg.socket_block_size)
 
 
 def make_plug_charger_layout(cfg: PlugChargerConfig, rng: np.random.Generator) -> TaskLayout:

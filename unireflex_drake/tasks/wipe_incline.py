@@ -13,7 +13,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 
 from ..models.sdf import box_collision_sdf, box_inertia_sdf, box_visual_sdf, model_sdf
 from ..teleop.script import TeleopScript
-from .layout import FreeObject, GraspSpec, Keypoint, TaskLayout, uniform_in
+from .layout import FreeObject, GraspSpec, Keypoint, TaskLayout, face_points, uniform_in
 from .wiping import (TOOL_DOWN, WIPER, WipeStripConfig, WiperConfig, board_surface_material,
                      wipe_script, wiper_keypoints, wiper_on_table, wiping_success)
 
@@ -65,8 +65,7 @@ def _board_sdf(cfg: WipeInclineConfig) -> str:
 
 def _board_points(cfg: WipeInclineConfig) -> tuple:
     """Board keypoints in B: top centre, +x edge, +y edge."""
-    sx, sy, _ = cfg.board_size
-    return ((0.0, 0.0, 0.0), (sx / 2, 0.0, 0.0), (0.0, sy / 2, 0.0))
+    return face_points(cfg.board_size)
 
 
 def make_wipe_incline_layout(cfg: WipeInclineConfig, rng: np.random.Generator) -> TaskLayout:
