@@ -85,7 +85,7 @@ def test_resets_when_chunk_policy_promotes_a_chunk():
     backbone = MlpChunkBackbone(obs_dim=2, horizon=T, latent_dim=H, widths=(8,))
     policy = builder.AddSystem(ChunkPolicy(backbone, 0.1, execute_steps=3, latency=0.105))
     gru = builder.AddSystem(GruReflex(make_net(), PERIOD))
-    for name, size, dst in [("obs", 2, policy.GetInputPort("observation")),
+    for _name, size, dst in [("obs", 2, policy.GetInputPort("observation")),
                             ("fb", F, gru.GetInputPort("feedback")), ("pose", P, gru.GetInputPort("pose"))]:
         builder.Connect(builder.AddSystem(ConstantVectorSource(np.ones(size))).get_output_port(), dst)
     builder.Connect(policy.GetOutputPort("z"), gru.GetInputPort("z"))

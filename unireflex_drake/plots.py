@@ -6,7 +6,6 @@ import matplotlib
 
 matplotlib.use("Agg")  # headless: files only
 import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
 
 from .io import atomic_write_bytes  # noqa: E402
 from .station.bimanual_station import ARMS  # noqa: E402

@@ -3,7 +3,6 @@
 
 from dataclasses import dataclass, field
 
-import numpy as np
 from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
 from pydrake.math import RigidTransform
 from pydrake.multibody.parsing import Parser

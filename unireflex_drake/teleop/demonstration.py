@@ -118,8 +118,9 @@ def run_task_demonstration(scenario, progress: bool = True) -> Demonstration:
     # 1. The masters: each scripted arm's TCP script, turned into a joint trajectory by IK;
     #    an unscripted arm's master holds its start.
     masters, q_master = {}, {}
+    kinematics = {arm: make_arm_control_plant(arm_base_pose(station_cfg, arm)) for arm in ARMS}
     for arm in ARMS:
-        plant, tcp = make_arm_control_plant(arm_base_pose(station_cfg, arm))
+        plant, tcp = kinematics[arm]
         q0 = station.initial_positions[arm]
         if arm in script.masters:
             masters[arm] = sample_master(*script.masters[arm], plant, tcp, q0, cfg.sample_period)
@@ -175,7 +176,8 @@ def run_task_demonstration(scenario, progress: bool = True) -> Demonstration:
         bar.update(t_next - t)
         t = t_next
     bar.close()
-    return _assemble(scenario, station, script, masters, q_master, logs, context, changes)
+    return _assemble(scenario, station, script, masters, q_master, logs, context, changes,
+                     kinematics)
 
 
 def _held_at_start(station, arm: str) -> tuple[float, np.ndarray] | None:
@@ -188,9 +190,11 @@ def _held_at_start(station, arm: str) -> tuple[float, np.ndarray] | None:
     return None
 
 
-def _assemble(scenario, station, script, masters, q_master, logs, context, changes) -> Demonstration:
+def _assemble(scenario, station, script, masters, q_master, logs, context, changes,
+              kinematics) -> Demonstration:
     """Turns the loggers into EPISODE_FIELDS arrays, labels both arms (an unscripted arm's
-    labels are the forces it holds with) and runs the task's success tests."""
+    labels are the forces it holds with) and runs the task's success tests. `kinematics`:
+    arm → (control plant, TCP frame), as used for the masters' IK."""
     data = {name: log.FindLog(context) for name, log in logs.items()}
     times = data["right.state"].sample_times()
     n = len(times)
@@ -205,7 +209,7 @@ def _assemble(scenario, station, script, masters, q_master, logs, context, chang
     arrays["x_master"] = np.empty((n, 2, 9))
     arrays["K_virtual"] = np.empty((n, 2, 3, 3))
     for a, arm in enumerate(ARMS):
-        plant, tcp = make_arm_control_plant(arm_base_pose(scenario.station, arm))
+        plant, tcp = kinematics[arm]
         plant_context = plant.CreateDefaultContext()
         world = plant.world_frame()
         for i, t in enumerate(times):
