@@ -12,6 +12,8 @@ from concurrent.futures import ProcessPoolExecutor
 
 from tqdm import tqdm
 
+from unireflex_drake.tasks import TASKS
+
 
 def _one(task_seed):
     import torch
@@ -31,8 +33,7 @@ def _one(task_seed):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--tasks", nargs="+",
-                        default=["wipe_incline", "wipe_curve", "plug_charger", "peel_note"])
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
     parser.add_argument("--seeds", type=int, default=100)
     parser.add_argument("--seed0", type=int, default=1000, help="first seed (held out from 0..)")
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))

@@ -7,6 +7,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -53,7 +54,8 @@ def job(tmp_path_factory):
     """(store path, reference arrays) of a 3-episode job: `unireflex collect` on one worker is
     killed (SIGKILL, with its worker) after its first episode, the first missing episode is left
     as an interrupted write leaves it, and the same job is resumed on 2 workers. The reference
-    demonstrations run here meanwhile, on the other core."""
+    demonstrations run here meanwhile, on the other core, while a watcher thread kills the run
+    as soon as its first episode is complete (however loaded the machine is)."""
     path = tmp_path_factory.mktemp("dataset") / "demos.zarr"
     command = [sys.executable, "-m", "unireflex_drake.cli", "collect", "--task", TASK,
                "--episodes", str(len(SEEDS)), "--workers", "1", "--out", str(path),
@@ -62,8 +64,7 @@ def job(tmp_path_factory):
     with open(log, "wb") as stderr:
         process = subprocess.Popen(command, start_new_session=True, stdout=subprocess.DEVNULL,
                                    stderr=stderr)
-    try:
-        reference = _reference_demos()
+    def kill_after_first_episode():
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and process.poll() is None:
             try:
@@ -71,7 +72,15 @@ def job(tmp_path_factory):
                     break
             except (FileNotFoundError, DatasetError):  # not created yet
                 pass
-            time.sleep(0.05)
+            time.sleep(0.02)
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)  # the collect run and its worker, mid-job
+
+    watcher = threading.Thread(target=kill_after_first_episode, daemon=True)
+    watcher.start()
+    try:
+        reference = _reference_demos()
+        watcher.join(timeout=150)
     finally:
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)  # the collect run and its worker, mid-job

@@ -8,7 +8,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import SpatialInertia
 
 from unireflex_drake.scenario import load_scenario
-from unireflex_drake.station.adhesion import Adhesion, AdhesionParams
+from unireflex_drake.tasks.adhesion import Adhesion, AdhesionParams
 from unireflex_drake.tasks import peel_note
 from unireflex_drake.teleop import run_demonstration
 

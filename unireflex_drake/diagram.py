@@ -12,6 +12,7 @@ from .station.bimanual_station import ARMS, BimanualStation, MakeBimanualStation
 from .systems.chunk_policy import ChunkPolicy
 from .systems.contact_gate import ContactGate
 from .systems.gru_reflex import GruReflex
+from .systems.tcp_bias import TcpBias
 from .systems.variable_impedance_controller import VariableImpedanceController
 
 # The reflex's feedback e_t, in this order: (station port, size).
@@ -40,7 +41,8 @@ def make_reflex_network(scenario: Scenario, backbone) -> ReflexGRU:
 def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU) -> Diagram:
     """The full UniReflex diagram (DESIGN §1) for `scenario`, with a frozen `backbone`
     (a ``ChunkBackbone``) and a `reflex` network. Subsystems are named ``station``,
-    ``chunk_policy``, ``gru_reflex``, ``{arm}_gate``, ``{arm}_vic``; the diagram exports
+    ``chunk_policy``, ``gru_reflex``, ``{arm}_gate``, ``{arm}_vic`` (and ``tcp_bias`` with ``scenario.tcp_bias``
+    enabled: between the policy's pose target and that arm's VIC); the diagram exports
     ``{arm}.gripper_target`` and the station outputs EXPORTED_STATION_OUTPUTS by name.
 
     Before simulating, call ``diagram.GetSubsystemByName("station").initialize_grasps(context)``
@@ -87,7 +89,15 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU) -> Dia
         vic = builder.AddNamedSystem(f"{arm}_vic", VariableImpedanceController(
             control_plant, tcp, controllers.vic, station.initial_positions[arm], name=f"{arm}_vic"))
         builder.Connect(station.GetOutputPort(f"{arm}.state"), vic.GetInputPort("state"))
-        builder.Connect(policy.GetOutputPort(f"{arm}.pose_target"), vic.GetInputPort("pose_target"))
+        pose_target = policy.GetOutputPort(f"{arm}.pose_target")
+        if scenario.tcp_bias.enabled and scenario.tcp_bias.arm == arm:
+            bias = builder.AddSystem(TcpBias(scenario.tcp_bias.sample(scenario.seed),
+                                             only_when_closed=scenario.tcp_bias.start == "grasp"))
+            builder.Connect(pose_target, bias.GetInputPort("pose_target"))
+            builder.Connect(policy.GetOutputPort(f"{arm}.gripper_target"),
+                            bias.GetInputPort("gripper_target"))
+            pose_target = bias.GetOutputPort("biased_pose_target")
+        builder.Connect(pose_target, vic.GetInputPort("pose_target"))
         for port in ("x_reflex", "F_ref", "Phi_K"):
             builder.Connect(gru.GetOutputPort(f"{arm}.{port}"), vic.GetInputPort(port))
         builder.Connect(gate.GetOutputPort("gate"), vic.GetInputPort("gate"))

@@ -15,9 +15,10 @@ from pydrake.common.yaml import yaml_load, yaml_load_typed
 
 from .controllers_config import ControllersConfig
 from .station.bimanual_station import StationConfig
-from .tasks import (TASKS, PeelNoteConfig, PlugChargerConfig, TaskLayout, WipeCurveConfig,
+from .tasks import (TASKS, FlipChipBoxConfig, PeelNoteConfig, PlugChargerConfig, TaskLayout, WipeCurveConfig,
                     WipeInclineConfig)
 from .tasks import make_task_layout as _make_task_layout
+from .systems.tcp_bias import TcpBiasConfig
 from .teleop.config import TeleopConfig
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
@@ -40,10 +41,14 @@ class Scenario:
     plug_charger: PlugChargerConfig = field(default_factory=PlugChargerConfig)
     wipe_curve: WipeCurveConfig = field(default_factory=WipeCurveConfig)
     peel_note: PeelNoteConfig = field(default_factory=PeelNoteConfig)
+    flip_chip_box: FlipChipBoxConfig = field(default_factory=FlipChipBoxConfig)
     # The simulated bilateral teleoperation that produces demonstrations and labels.
     teleop: TeleopConfig = field(default_factory=TeleopConfig)
     # Rates, gains and limits of ChunkPolicy, GruReflex, ContactGate and the VIC.
     controllers: ControllersConfig = field(default_factory=ControllersConfig)
+    # Table 3's pre-contact TCP bias on a policy rollout's pose target (any task; off by
+    # default). The disturbances are per task: `<task>.disturbance`.
+    tcp_bias: TcpBiasConfig = field(default_factory=TcpBiasConfig)
 
     def validate(self):
         """Re-checks every field (YAML loading sets fields after construction)."""

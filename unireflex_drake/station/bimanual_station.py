@@ -3,13 +3,15 @@
 
 from dataclasses import dataclass, field
 
+import numpy as np
 from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
 from pydrake.math import RigidTransform
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.multibody.tree import PdControllerGains
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import Adder, Gain, Multiplexer, RandomSource
+from pydrake.systems.primitives import (Adder, ConstantVectorSource, Demultiplexer, Gain,
+                                       Multiplexer, RandomSource)
 from pydrake.common import RandomDistribution
 
 from ..kinematics import solve_tcp_ik
@@ -18,6 +20,7 @@ from ..models.hand import HAND_COM, HAND_MASS, TCP_OFFSET
 from ..models.panda import READY_POSITIONS
 from ..models.sdf import ContactMaterial, box_collision_sdf, box_visual_sdf, model_sdf
 from ..tasks import TaskLayout, make_task_layout
+from ..tasks.disturbance import DisturbanceConfig, ExternalPush
 from .arm_sensors import ArmSensors
 from .object_contact_forces import ObjectContactForces
 from .object_keypoints import ObjectKeypoints
@@ -99,6 +102,7 @@ class BimanualStation(Diagram):
         - body_poses
         - object_contact_forces
         - task_state (tasks with task physics only)
+        - disturbance_scale (with an enabled disturbance only)
         - contact_results
         - query_object
 
@@ -111,13 +115,16 @@ class BimanualStation(Diagram):
     ``observation`` = ``[keypoints (3K), left.tcp_pose (9), right.tcp_pose (9)]`` — what a
     vision-only slow policy sees (no force). ``object_contact_forces`` (3·P) is the contact
     force on A from B for each of the layout's ``contact_pairs`` (ground truth for success tests).
+    ``disturbance_scale`` (1): the profile of the task's external push now (see
+    ``tasks/disturbance.py``; `disturbance` = (its config, the drawn delay)).
 
     Grasps are SAP weld constraints (see ``models/hand.py``). A new Context has every
     constraint active: call ``initialize_grasps(context)`` before simulating, then
     ``set_grasp`` to switch one at run time.
     """
 
-    def __init__(self, config: StationConfig, layout: TaskLayout, joint_pd: bool = False):
+    def __init__(self, config: StationConfig, layout: TaskLayout, joint_pd: bool = False,
+                 disturbance: tuple[DisturbanceConfig, float] | None = None):
         super().__init__()
         self.config, self.layout, self.joint_pd = config, layout, joint_pd
         builder = DiagramBuilder()
@@ -193,19 +200,48 @@ class BimanualStation(Diagram):
             plant, [(objects[a], objects[b]) for a, b in layout.contact_pairs]))
         builder.Connect(plant.get_contact_results_output_port(), contact_forces.get_input_port())
         builder.ExportOutput(contact_forces.get_output_port(), "object_contact_forces")
+        applied = None  # the output port of spatial forces applied to the plant, if any
         if layout.force_element is not None:  # task physics, e.g. the note's adhesive
             element = builder.AddNamedSystem("task_physics", layout.force_element(plant, objects))
             builder.Connect(plant.get_body_poses_output_port(), element.GetInputPort("body_poses"))
             builder.Connect(plant.get_body_spatial_velocities_output_port(),
                             element.GetInputPort("body_spatial_velocities"))
-            builder.Connect(element.GetOutputPort("spatial_forces"),
-                            plant.get_applied_spatial_force_input_port())
             builder.ExportOutput(element.GetOutputPort("state"), "task_state")
+            applied = element.GetOutputPort("spatial_forces")
+        if disturbance is not None and disturbance[0].enabled:
+            applied = self._add_disturbance(builder, layout, *disturbance, contact_forces, applied)
+        if applied is not None:
+            builder.Connect(applied, plant.get_applied_spatial_force_input_port())
         builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
         builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
         builder.BuildInto(self)
         self.set_name("station")
         self.observation_size = n_kp + 18
+
+    def _add_disturbance(self, builder, layout, cfg: DisturbanceConfig, delay: float,
+                         contact_forces, applied):
+        """The ExternalPush on `cfg.body`, triggered by the first contact pair's force, after
+        the forces of `applied` (an output port or None); exports ``disturbance_scale``."""
+        if cfg.body not in self.object_bodies:
+            raise ValueError(f"disturbance.body {cfg.body!r} is not an object of task "
+                             f"{layout.task!r}; it has {sorted(self.object_bodies)}")
+        if cfg.trigger == "contact" and not layout.contact_pairs:
+            raise ValueError(f"task {layout.task!r} has no contact pair to trigger a disturbance "
+                             f"on; use disturbance.trigger: time")
+        push = builder.AddNamedSystem("disturbance", ExternalPush(
+            self.object_bodies[cfg.body].index(), cfg, delay))
+        if layout.contact_pairs:
+            first_pair = builder.AddNamedSystem("first_contact_pair", Demultiplexer(
+                [3, 3 * len(layout.contact_pairs) - 3] if len(layout.contact_pairs) > 1 else [3]))
+            builder.Connect(contact_forces.get_output_port(), first_pair.get_input_port())
+            builder.Connect(first_pair.get_output_port(0), push.GetInputPort("trigger_signal"))
+        else:
+            zero = builder.AddNamedSystem("no_trigger_signal", ConstantVectorSource(np.zeros(3)))
+            builder.Connect(zero.get_output_port(), push.GetInputPort("trigger_signal"))
+        if applied is not None:
+            builder.Connect(applied, push.GetInputPort("spatial_forces_in"))
+        builder.ExportOutput(push.GetOutputPort("scale"), "disturbance_scale")
+        return push.GetOutputPort("spatial_forces")
 
     def _set_pd_gains(self, config: StationConfig):
         for arm in ARMS:
@@ -260,6 +296,12 @@ class BimanualStation(Diagram):
 
 def MakeBimanualStation(scenario, joint_pd: bool = False) -> BimanualStation:
     """Builds the station of `scenario` (a ``Scenario``), its task layout drawn from the
-    scenario's seed; `joint_pd`: arms driven by the plant's joint PD (see BimanualStation)."""
-    layout = make_task_layout(scenario.task, getattr(scenario, scenario.task), scenario.seed)
-    return BimanualStation(scenario.station, layout, joint_pd)
+    scenario's seed, with the task's disturbance if enabled (its delay drawn from the seed too);
+    `joint_pd`: arms driven by the plant's joint PD (see BimanualStation)."""
+    task_config = getattr(scenario, scenario.task)
+    layout = make_task_layout(scenario.task, task_config, scenario.seed)
+    disturbance = getattr(task_config, "disturbance", None)
+    delay = np.random.default_rng([scenario.seed, 2]).uniform(*disturbance.delay) \
+        if disturbance is not None else 0.0
+    return BimanualStation(scenario.station, layout, joint_pd,
+                           (disturbance, delay) if disturbance is not None else None)

@@ -7,7 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import peel_note, plug_charger, wipe_curve, wipe_incline
+from . import flip_chip_box, peel_note, plug_charger, wipe_curve, wipe_incline
+from .flip_chip_box import FlipChipBoxConfig
 from .layout import FreeObject, GraspSpec, Keypoint, TaskLayout
 from .peel_note import PeelNoteConfig
 from .plug_charger import PlugChargerConfig
@@ -34,6 +35,8 @@ TASKS = {
                            wipe_curve.success),
     "peel_note": TaskSpec(peel_note.make_peel_note_layout, peel_note.teleop_script,
                           peel_note.success),
+    "flip_chip_box": TaskSpec(flip_chip_box.make_flip_chip_box_layout, flip_chip_box.teleop_script,
+                              flip_chip_box.success),
 }
 
 
@@ -44,6 +47,6 @@ def make_task_layout(task: str, config, seed: int) -> TaskLayout:
     return TASKS[task].make_layout(config, np.random.default_rng([seed, 0]))
 
 
-__all__ = ["FreeObject", "GraspSpec", "Keypoint", "TASKS", "TaskLayout", "TaskSpec",
+__all__ = ["FlipChipBoxConfig", "FreeObject", "GraspSpec", "Keypoint", "TASKS", "TaskLayout", "TaskSpec",
            "PeelNoteConfig", "PlugChargerConfig", "WipeCurveConfig", "WipeInclineConfig",
            "make_task_layout"]

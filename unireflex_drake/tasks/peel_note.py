@@ -1,5 +1,5 @@
 """Peel Note: the right arm takes a sticky note by its tab (Phase I) and peels it off a support
-block the left arm holds (Phase II) — the adhesive (``station/adhesion.py``) yields only under a
+block the left arm holds (Phase II) — the adhesive (``tasks/adhesion.py``) yields only under a
 sustained pull and tears the note under an excessive one.
 
 Frames: the support frame S is at the centre of the support's top face, z_S its normal; the
@@ -16,8 +16,9 @@ from pydrake.math import RigidTransform, RotationMatrix
 
 from ..models.sdf import (ContactMaterial, box_collision_sdf, box_inertia_sdf, box_visual_sdf,
                           model_sdf)
-from ..station.adhesion import Adhesion, AdhesionParams
+from .adhesion import Adhesion, AdhesionParams
 from ..teleop.script import GraspChange, Segment, TeleopScript
+from .disturbance import DisturbanceConfig
 from .layout import FreeObject, GraspSpec, Keypoint, TaskLayout, face_points, uniform_in
 from .wiping import TOOL_DOWN, frame_from_points
 
@@ -57,6 +58,16 @@ class PeelNoteConfig:
     pull_off: float = 0.04
     pull_off_time: float = 1.5
     pull_lead: float = 0.004
+    # The demonstrator's per-episode variation: speed factor (every duration is divided by it)
+    # and scale of the pull lead (the force level), each uniform in [min, max].
+    speed_range: list[float] = field(default_factory=lambda: [0.85, 1.15])
+    pull_scale_range: list[float] = field(default_factory=lambda: [0.8, 1.2])
+    # Table 3's disturbance (off by default): the support's incline changed during the peel —
+    # a torque about the world x axis, ramped in over 0.5 s at 2.2–3.5 s and held to the end
+    # (the note's contact with its support is filtered out, so the onset is timed).
+    disturbance: DisturbanceConfig = field(default_factory=lambda: DisturbanceConfig(
+        body=SUPPORT, torque=[3.0, 0.0, 0.0], trigger="time", delay=[2.2, 3.5], rise_time=0.5,
+        hold_time=60.0))
 
     def __post_init__(self):
         lo, hi = self.incline_deg
@@ -73,7 +84,13 @@ class PeelNoteConfig:
             raise ValueError(f"peel_note needs 0 < peel_angle_deg <= 180, peel_time > 0, "
                              f"pull_lead >= 0; got {self.peel_angle_deg}, {self.peel_time}, "
                              f"{self.pull_lead}")
+        for name in ("speed_range", "pull_scale_range"):
+            lo, hi = getattr(self, name)
+            if not 0 < lo <= hi:
+                raise ValueError(f"peel_note.{name} must be [min, max] with 0 < min <= max, got "
+                                 f"{[lo, hi]}")
         self.adhesive.__post_init__()
+        self.disturbance.__post_init__()
 
 
 def _support_sdf(cfg: PeelNoteConfig) -> str:
@@ -115,7 +132,8 @@ def _support_points(cfg: PeelNoteConfig) -> tuple:
 
 
 def make_peel_note_layout(cfg: PeelNoteConfig, rng: np.random.Generator) -> TaskLayout:
-    """Samples the support's incline and pose and the note's place on it."""
+    """Samples the support's incline and pose, the note's place on it and the operator's
+    speed and pull (``info``)."""
     incline = np.deg2rad(rng.uniform(*cfg.incline_deg))
     X_WS = RigidTransform(RotationMatrix.MakeXRotation(incline),
                           uniform_in(rng, cfg.support_center, cfg.support_center_jitter))
@@ -141,9 +159,11 @@ def make_peel_note_layout(cfg: PeelNoteConfig, rng: np.random.Generator) -> Task
         initial_tcp_poses={"left": X_WS @ X_SHold,
                            "right": RigidTransform(0.12 * X_WS.rotation().matrix()[:, 2]) @ X_WN @ X_NTab},
         contact_pairs=((NOTE, SUPPORT),),
-        no_collision=((NOTE, SUPPORT),),  # the glue layer holds the note (station/adhesion.py)
+        no_collision=((NOTE, SUPPORT),),  # the glue layer holds the note (tasks/adhesion.py)
         force_element=adhesive,
-        info={"incline_deg": float(np.rad2deg(incline))},
+        info={"incline_deg": float(np.rad2deg(incline)),
+              "speed": float(rng.uniform(*cfg.speed_range)),
+              "pull_scale": float(rng.uniform(*cfg.pull_scale_range))},
     )
 
 
@@ -152,8 +172,9 @@ def teleop_script(layout: TaskLayout, cfg: PeelNoteConfig, teleop) -> TeleopScri
     about the note's far edge (rotation about +y lifts the −x edge), the master leading the
     slave by `pull_lead` along the motion (the operator's pull), then a straight pull off
     along the support normal for the bonds at the far edge — and retreat upward with the note.
-    The left arm holds the support still."""
-    d = teleop.durations
+    The left arm holds the support still. The episode's speed and pull scale: ``layout.info``."""
+    speed, lead_length = layout.info["speed"], cfg.pull_lead * layout.info["pull_scale"]
+    d = {name: duration / speed for name, duration in teleop.durations.items()}
     X_WN = layout.object(NOTE).X_WO
     X_Tab = layout.grasp("right", NOTE).X_TcpObject.inverse()  # TCP in N
     X_start = layout.initial_tcp_poses["right"]
@@ -170,7 +191,7 @@ def teleop_script(layout: TaskLayout, cfg: PeelNoteConfig, teleop) -> TeleopScri
         """Peel phase u ∈ [0, 1], plus the master's lead along the tab's motion."""
         X = tab_pose(u * angle)
         tangent = tab_pose(u * angle + 1e-4).translation() - X.translation()
-        lead = cfg.pull_lead * min(1.0, 4.0 * tau) * tangent / np.linalg.norm(tangent)
+        lead = lead_length * min(1.0, 4.0 * tau) * tangent / np.linalg.norm(tangent)
         return X_WN @ RigidTransform(lead) @ X
 
     n_S = layout.object(SUPPORT).X_WO.rotation().matrix()[:, 2]
@@ -178,8 +199,8 @@ def teleop_script(layout: TaskLayout, cfg: PeelNoteConfig, teleop) -> TeleopScri
     X_off = RigidTransform(cfg.pull_off * n_S) @ X_peeled
     segments = [Segment("settle", d["settle"], X_start), Segment("reach", d["reach"], X_grasp),
                 Segment("grasp", d["grasp"], X_grasp),
-                Segment("peel", cfg.peel_time, X_peeled, path=peeled),
-                Segment("peel", cfg.pull_off_time, X_off),  # the last bonds need a straight pull
+                Segment("peel", cfg.peel_time / speed, X_peeled, path=peeled),
+                Segment("peel", cfg.pull_off_time / speed, X_off),  # the last bonds need a straight pull
                 Segment("retreat", d["retreat"], RigidTransform(0.05 * n_S) @ X_off)]
     return TeleopScript(
         masters={"right": (X_start, segments)},

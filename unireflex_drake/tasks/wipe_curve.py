@@ -14,9 +14,11 @@ from pydrake.math import RigidTransform, RotationMatrix
 
 from ..models.sdf import box_collision_sdf, box_inertia_sdf, box_visual_sdf, model_sdf
 from ..teleop.script import TeleopScript
+from .disturbance import DisturbanceConfig
 from .layout import FreeObject, GraspSpec, Keypoint, TaskLayout, uniform_in
-from .wiping import (TOOL_DOWN, WipeStripConfig, WiperConfig, board_surface_material, wipe_script,
-                     wiper_keypoints, wiper_on_table, wiping_success)
+from .wiping import (TOOL_DOWN, WipeOperatorConfig, WipeStripConfig, WiperConfig,
+                     board_surface_material, sample_operator, wipe_script, wiper_keypoints,
+                     wiper_on_table, wiping_success)
 
 BOARD, WIPER = "board", "wiper"
 
@@ -39,6 +41,13 @@ class WipeCurveConfig:
     # A shorter pad than Wipe (Incline)'s so that it stays flush on the curve.
     wiper: WiperConfig = field(default_factory=lambda: WiperConfig(pad_size=[0.05, 0.05, 0.02]))
     strip: WipeStripConfig = field(default_factory=WipeStripConfig)
+    # The demonstrator's per-episode variation (speed, force level, path).
+    operator: WipeOperatorConfig = field(default_factory=WipeOperatorConfig)
+    # Table 3's disturbance (off by default): a hand pressing the board down near its +x end,
+    # 0.5–2 s into the wipe, for about a second (the holding arm yields: the surface moves).
+    disturbance: DisturbanceConfig = field(default_factory=lambda: DisturbanceConfig(
+        body=BOARD, force=[0.0, 0.0, -15.0], point=[0.08, 0.0, 0.0], delay=[0.5, 2.0],
+        rise_time=0.2, hold_time=0.8))
 
     def __post_init__(self):
         lo, hi = self.radius
@@ -56,6 +65,8 @@ class WipeCurveConfig:
                              f"board ({self.board_size[0]} m)")
         self.wiper.__post_init__()
         self.strip.__post_init__()
+        self.operator.__post_init__()
+        self.disturbance.__post_init__()
 
 
 def surface_point(R: float, s, y=0.0) -> np.ndarray:
@@ -91,7 +102,7 @@ def _board_points(cfg: WipeCurveConfig, R: float) -> tuple:
 
 
 def make_wipe_curve_layout(cfg: WipeCurveConfig, rng: np.random.Generator) -> TaskLayout:
-    """Samples the radius, the board's apex and the wiper's position."""
+    """Samples the radius, the board's apex, the wiper's position and the operator."""
     R = float(rng.uniform(*cfg.radius))
     X_WB = RigidTransform(RotationMatrix(), uniform_in(rng, cfg.apex, cfg.apex_jitter))
     wiper = wiper_on_table(cfg.wiper, rng)
@@ -105,7 +116,7 @@ def make_wipe_curve_layout(cfg: WipeCurveConfig, rng: np.random.Generator) -> Ta
         initial_tcp_poses={"left": X_WB @ X_BHold,
                            "right": RigidTransform([0, 0, 0.15]) @ wiper.X_WO @ cfg.wiper.X_PadGrasp},
         contact_pairs=((WIPER, BOARD),),
-        info={"radius_m": R},
+        info={"radius_m": R, **sample_operator(cfg.operator, rng)},
     )
 
 

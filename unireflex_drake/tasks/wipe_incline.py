@@ -14,8 +14,9 @@ from pydrake.math import RigidTransform, RotationMatrix
 from ..models.sdf import box_collision_sdf, box_inertia_sdf, box_visual_sdf, model_sdf
 from ..teleop.script import TeleopScript
 from .layout import FreeObject, GraspSpec, Keypoint, TaskLayout, face_points, uniform_in
-from .wiping import (TOOL_DOWN, WIPER, WipeStripConfig, WiperConfig, board_surface_material,
-                     wipe_script, wiper_keypoints, wiper_on_table, wiping_success)
+from .wiping import (TOOL_DOWN, WIPER, WipeOperatorConfig, WipeStripConfig, WiperConfig,
+                     board_surface_material, sample_operator, wipe_script, wiper_keypoints,
+                     wiper_on_table, wiping_success)
 
 BOARD = "board"
 
@@ -39,6 +40,8 @@ class WipeInclineConfig:
     start_in_contact: bool = False
     wiper: WiperConfig = field(default_factory=WiperConfig)
     strip: WipeStripConfig = field(default_factory=WipeStripConfig)
+    # The demonstrator's per-episode variation (speed, force level, path).
+    operator: WipeOperatorConfig = field(default_factory=WipeOperatorConfig)
 
     def __post_init__(self):
         lo, hi = self.incline_deg
@@ -53,6 +56,7 @@ class WipeInclineConfig:
                              f"the board ({self.board_size[0]} m)")
         self.wiper.__post_init__()
         self.strip.__post_init__()
+        self.operator.__post_init__()
 
 
 def _board_sdf(cfg: WipeInclineConfig) -> str:
@@ -69,7 +73,7 @@ def _board_points(cfg: WipeInclineConfig) -> tuple:
 
 
 def make_wipe_incline_layout(cfg: WipeInclineConfig, rng: np.random.Generator) -> TaskLayout:
-    """Samples the incline, the board pose and the wiper position."""
+    """Samples the incline, the board pose, the wiper position and the operator."""
     incline = np.deg2rad(rng.uniform(*cfg.incline_deg))
     X_WB = RigidTransform(RotationMatrix.MakeXRotation(incline),
                           uniform_in(rng, cfg.board_center, cfg.board_center_jitter))
@@ -89,7 +93,7 @@ def make_wipe_incline_layout(cfg: WipeInclineConfig, rng: np.random.Generator) -
         keypoints=wiper_keypoints(cfg.wiper) + tuple(Keypoint(BOARD, p) for p in _board_points(cfg)),
         initial_tcp_poses={"left": X_WB @ X_BHold, "right": X_start_right},
         contact_pairs=((WIPER, BOARD),),
-        info={"incline_deg": float(np.rad2deg(incline))},
+        info={"incline_deg": float(np.rad2deg(incline)), **sample_operator(cfg.operator, rng)},
     )
 
 

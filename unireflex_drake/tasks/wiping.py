@@ -79,6 +79,37 @@ class WipeStripConfig:
                              f"{self.coverage_success}, {self.bins}, {self.length}, {self.lift_height}")
 
 
+@dataclass
+class WipeOperatorConfig:
+    """How the simulated operator differs from one episode to the next (drawn per seed into
+    the layout's ``info`` by ``sample_operator``, read by ``wipe_script``)."""
+
+    # Speed factor: every segment's duration is divided by it; uniform in [min, max].
+    speed: list[float] = field(default_factory=lambda: [0.85, 1.2])
+    # Scale of the press depth (the force level); uniform in [min, max].
+    press_scale: list[float] = field(default_factory=lambda: [0.75, 1.3])
+    # Sideways offset of the wipe line and amplitude of its waviness over each pass [m]
+    # (uniform in ±; the pad's half-width keeps the strip covered).
+    line_offset: float = 0.004
+    waviness: float = 0.004
+
+    def __post_init__(self):
+        if not (0 < self.speed[0] <= self.speed[1] and 0 < self.press_scale[0] <= self.press_scale[1]
+                and self.line_offset >= 0 and self.waviness >= 0):
+            raise ValueError(f"operator needs 0 < speed min <= max, 0 < press_scale min <= max, "
+                             f"line_offset >= 0, waviness >= 0; got {self.speed}, "
+                             f"{self.press_scale}, {self.line_offset}, {self.waviness}")
+
+
+def sample_operator(cfg: WipeOperatorConfig, rng: np.random.Generator) -> dict[str, float]:
+    """One episode's operator: speed, press scale, line offset and waviness (mm), wave phase."""
+    return {"speed": float(rng.uniform(*cfg.speed)),
+            "press_scale": float(rng.uniform(*cfg.press_scale)),
+            "line_offset_mm": 1e3 * float(rng.uniform(-cfg.line_offset, cfg.line_offset)),
+            "waviness_mm": 1e3 * float(rng.uniform(-cfg.waviness, cfg.waviness)),
+            "wave_phase": float(rng.uniform(0.0, 2 * np.pi))}
+
+
 def wiper_sdf(cfg: WiperConfig) -> str:
     pad, handle = cfg.pad_size, cfg.handle_size
     pad_c, handle_c = (0, 0, pad[2] / 2), (0, 0, pad[2] + handle[2] / 2)
@@ -113,20 +144,27 @@ def wipe_script(layout, board: str, pad_pose: Callable, cfg) -> TeleopScript:
     transfer above the strip's start, approach along the normal into the surface, wipe
     `passes` times along the strip following the surface at `press_depth` (modulated, as a
     person presses unevenly), retreat along the normal. `cfg`: the scenario's TeleopConfig;
-    `pad_pose(s, depth)`: see the module docstring. The left arm holds the board still."""
-    d = cfg.durations
+    `pad_pose(s, depth)`: see the module docstring. The episode's operator (``layout.info``,
+    see ``sample_operator``) sets the speed, scales the depth and shifts the line sideways,
+    wavily. The left arm holds the board still."""
+    info = layout.info
+    d = {name: duration / info["speed"] for name, duration in cfg.durations.items()}
+    offset, wave, phase = info["line_offset_mm"] * 1e-3, info["waviness_mm"] * 1e-3, info["wave_phase"]
     X_WB = layout.object(board).X_WO
     X_Tcp = layout.grasp("right", WIPER).X_TcpObject.inverse()  # TCP in the wiper frame
 
-    def tcp(s: float, depth: float) -> RigidTransform:
-        return X_WB @ pad_pose(s, depth) @ X_Tcp
+    def tcp(s: float, depth: float, u: float = 0.0) -> RigidTransform:
+        """The TCP with the pad at strip coordinate s, `depth` in, at pass phase u."""
+        dy = offset + wave * np.sin(2 * np.pi * u + phase)
+        return X_WB @ RigidTransform([0.0, dy, 0.0]) @ pad_pose(s, depth) @ X_Tcp
 
     def normal(s: float) -> np.ndarray:
         return (X_WB @ pad_pose(s, 0.0)).rotation().matrix()[:, 2]
 
     X_start = layout.initial_tcp_poses["right"]
     X_grasp = layout.object(WIPER).X_WO @ X_Tcp
-    half, depth, var = cfg.stroke_length / 2, cfg.press_depth, cfg.press_depth_variation
+    half, var = cfg.stroke_length / 2, cfg.press_depth_variation
+    depth = cfg.press_depth * info["press_scale"]
     segments = [Segment("settle", d["settle"], X_start), Segment("reach", d["reach"], X_grasp),
                 Segment("grasp", d["grasp"], X_grasp),
                 Segment("lift", d["lift"], RigidTransform([0, 0, cfg.lift_height]) @ X_grasp),
@@ -139,7 +177,7 @@ def wipe_script(layout, board: str, pad_pose: Callable, cfg) -> TeleopScript:
         segments.append(Segment(
             "pass", d["pass"], tcp(s1, depth),
             path=lambda u, tau, s0=s0, s1=s1, k=k: tcp(
-                s0 + (s1 - s0) * u, depth * (1 + var * np.sin(np.pi * tau) * (-1) ** k))))
+                s0 + (s1 - s0) * u, depth * (1 + var * np.sin(np.pi * tau) * (-1) ** k), u)))
     s_end = half if cfg.passes % 2 == 1 else -half
     segments.append(Segment("retreat", d["retreat"],  # straight out of the surface
                             RigidTransform(cfg.approach_clearance * normal(s_end)) @ tcp(s_end, 0.0)))
