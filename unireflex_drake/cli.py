@@ -10,6 +10,11 @@
         Makes episodes 0..N-1 (seed S+i, scenario T_demo) in the zarr store PATH: resumable
         (a rerun completes missing or partial episodes, keeps complete ones), on a spawn process
         pool of W workers, or as Ray tasks on the cluster at ADDR.
+    unireflex train-backbone --kind {dp,flow,wam} --data PATH --out PATH [--steps N] [--seed S]
+                             [--batch-size B] [--half] [--threads N] [--overwrite] [--quiet]
+        Stage I: trains one task-conditioned backbone on every task of the store PATH and writes
+        its EMA weights, normaliser and config to OUT (safetensors). Resumable: the training
+        state is kept in OUT.train_state.pt and a rerun of the same command continues from it.
 """
 
 import argparse
@@ -68,6 +73,34 @@ def _collect(args) -> int:
     return 0
 
 
+def _train_backbone(args) -> int:
+    import torch
+
+    from .training import Stage1Config, train_stage1
+
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
+    config = Stage1Config(kind=args.kind, data=args.data, out=args.out, steps=args.steps,
+                          seed=args.seed, batch_size=args.batch_size, half=args.half)
+    try:
+        result = train_stage1(config, progress=not args.quiet, overwrite=args.overwrite)
+    except (FileExistsError, FileNotFoundError) as error:
+        print(f"unireflex train-backbone: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"unireflex train-backbone: interrupted; the last training state is kept in "
+              f"{config.state_path()}: rerun the same command to resume", file=sys.stderr)
+        return 130
+    if result.skipped:
+        print(f"{result.out}: already trained ({result.steps} steps); pass --overwrite to retrain")
+        return 0
+    tail = result.losses[-100:]
+    print(f"{result.out}: {config.kind} backbone, {result.num_parameters} parameters, steps "
+          f"{result.start_step}..{result.steps} in {result.wall_s:.1f} s, final loss "
+          f"{sum(tail) / max(1, len(tail)):.4f}")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="unireflex", description=__doc__.split("\n\n")[0])
     commands = parser.add_subparsers(dest="command", required=True)
@@ -94,6 +127,20 @@ def main(argv=None) -> int:
     coll.add_argument("--overwrite", action="store_true", help="remake complete episodes too")
     coll.add_argument("--quiet", action="store_true", help="no progress bar")
     coll.set_defaults(run=_collect)
+    train = commands.add_parser("train-backbone", help="Stage I: train a frozen backbone")
+    train.add_argument("--kind", required=True, choices=("dp", "flow", "wam"),
+                       help="dp: DP-style U-Net; flow: π0-style expert; wam: world-action model")
+    train.add_argument("--data", required=True, help="the demonstration store (every task in it)")
+    train.add_argument("--out", required=True, help="the checkpoint to write (.safetensors)")
+    train.add_argument("--steps", type=int, default=20000, help="optimiser steps (default 20000)")
+    train.add_argument("--seed", type=int, default=0, help="initialisation, batches and noise")
+    train.add_argument("--batch-size", type=int, default=128, help="windows per step (default 128)")
+    train.add_argument("--half", action="store_true", help="store the parameters in float16")
+    train.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    train.add_argument("--overwrite", action="store_true",
+                       help="start again: discard OUT and its training state")
+    train.add_argument("--quiet", action="store_true", help="no progress bar")
+    train.set_defaults(run=_train_backbone)
     args = parser.parse_args(argv)
     try:
         return args.run(args)

@@ -3,6 +3,11 @@
 A backbone maps one observation to an action chunk of ``horizon`` (T_slow) steps and returns, beside
 it, the latent ``z`` (paper Eq. 2-3): the input of the final projection W_out at the last sampling
 step, shaped (B, T_slow, H). Actions are unnormalised; each step is laid out as below.
+
+The latent rule: every backbone names its W_out as ``final_projection`` and the layout of that
+module's input as ``latent_layout`` ("BTH", or "BHT" for a channel-first conv head); ``z`` is that
+input at the last denoising / integration step, read with ``latent_hook.LatentHook``.
+Task-conditioned backbones (``conditioning.py``) take ``task``; this MLP ignores it.
 """
 
 from __future__ import annotations
@@ -11,6 +16,8 @@ from typing import Protocol, Sequence, runtime_checkable
 
 import torch
 from torch import Tensor, nn
+
+from unireflex_drake.networks.latent_hook import LatentHook
 
 # Action layout of one chunk step: [left pose(9), left gripper(1), right pose(9), right gripper(1)].
 # A pose is [p(3), r6d(6)] (see unireflex_drake/pose.py).
@@ -30,12 +37,14 @@ class ChunkBackbone(Protocol):
     horizon: int  # T_slow
     latent_dim: int  # H
 
-    def sample_chunk(self, obs: Tensor, generator: torch.Generator | None) -> tuple[Tensor, Tensor]:
-        """obs (B, obs_dim) -> (actions (B, T_slow, action_dim) unnormalised, z (B, T_slow, H))."""
+    def sample_chunk(self, obs: Tensor, generator: torch.Generator | None = None,
+                     task=None) -> tuple[Tensor, Tensor]:
+        """obs (B, obs_dim), task (B,) int64 index, an int, a name or None (the backbone's
+        default) -> (actions (B, T_slow, action_dim) unnormalised, z (B, T_slow, H))."""
         ...
 
 
-def _check_stats(name: str, value: Tensor, dim: int, positive: bool) -> Tensor:
+def check_stats(name: str, value: Tensor, dim: int, positive: bool) -> Tensor:
     value = torch.as_tensor(value, dtype=torch.float32)
     if value.shape != (dim,):
         raise ValueError(f"{name} has shape {tuple(value.shape)}, expected ({dim},)")
@@ -49,9 +58,13 @@ def _check_stats(name: str, value: Tensor, dim: int, positive: bool) -> Tensor:
 class MlpChunkBackbone(nn.Module):
     """Deterministic stand-in backbone: obs -> MLP Phi_dec -> z (B, T_slow, H) -> w_out per step.
 
-    The generator is accepted and ignored (there is no sampling). Default widths give about 2.4 M
-    parameters for obs_dim=40, T_slow=16, H=256, action_dim=20.
+    The generator and the task are accepted and ignored (there is no sampling, no task
+    conditioning). Default widths give about 2.4 M parameters for obs_dim=40, T_slow=16, H=256,
+    action_dim=20.
     """
+
+    latent_layout = "BTH"  # w_out's input is (B, T, H)
+    num_steps = 1  # one "sampling" pass: the hook fires once
 
     def __init__(self, obs_dim: int, action_dim: int = ACTION_DIM, horizon: int = 16,
                  latent_dim: int = 256, widths: Sequence[int] = (512, 512)):
@@ -80,16 +93,24 @@ class MlpChunkBackbone(nn.Module):
         stats = [("obs_mean", obs_mean, self.obs_dim, False), ("obs_std", obs_std, self.obs_dim, True),
                  ("action_mean", action_mean, self.action_dim, False),
                  ("action_std", action_std, self.action_dim, True)]
-        checked = [_check_stats(*s) for s in stats]  # validate all before changing any
+        checked = [check_stats(*s) for s in stats]  # validate all before changing any
         for (name, *_), value in zip(stats, checked):
             getattr(self, name).copy_(value)
 
-    def sample_chunk(self, obs: Tensor, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:
+    @property
+    def final_projection(self) -> nn.Module:
+        """W_out of Eq. (2): z is its input."""
+        return self.w_out
+
+    def sample_chunk(self, obs: Tensor, generator: torch.Generator | None = None,
+                     task=None) -> tuple[Tensor, Tensor]:
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
             raise ValueError(f"obs has shape {tuple(obs.shape)}, expected (B, {self.obs_dim})")
         x = (obs - self.obs_mean) / self.obs_std  # (B, obs_dim)
-        z = self.phi_dec(x).view(-1, self.horizon, self.latent_dim)  # (B, T, H)
-        a = self.w_out(z)  # (B, T, A), normalised
-        return a * self.action_std + self.action_mean, z
+        with LatentHook(self.w_out, self.latent_layout, horizon=self.horizon,
+                        latent_dim=self.latent_dim) as hook:
+            h = self.phi_dec(x).view(-1, self.horizon, self.latent_dim)  # (B, T, H)
+            a = self.w_out(h)  # (B, T, A), normalised
+        return a * self.action_std + self.action_mean, hook.latent()
 
     forward = sample_chunk

@@ -1,0 +1,73 @@
+"""Shared by the backbone tests: tiny configs of every kind and synthetic Stage I episodes.
+
+Not a test module (no test_ prefix); the test files import it (pytest puts tests/ on sys.path).
+"""
+
+import numpy as np
+import pytest
+import torch
+
+from unireflex_drake.dataset.loader import Episode
+from unireflex_drake.networks import OBS_DIM, make_backbone
+
+KINDS = ("dp", "flow", "wam")
+K_STEPS = {"dp": 20, "flow": 10, "wam": 8}  # the paper's / the backbones' sampling steps
+# Small widths so the tests run in seconds; sampling steps and horizon stay at their defaults.
+TINY = {
+    "dp": {"down_dims": [16, 32], "kernel_size": 3, "obs_embed_dim": 16, "task_embed_dim": 8,
+           "step_embed_dim": 16},
+    "flow": {"width": 32, "depth": 1, "heads": 2, "obs_tokens": 2},
+    "wam": {"width": 32, "depth": 1, "heads": 2, "obs_tokens": 2, "obs_latent_dim": 8,
+            "future_frames": 2, "frame_stride": 4},
+}
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_torch_thread():
+    """One torch thread in these tests (the other core runs simulations); restored afterwards.
+    Imported by each backbone test module, where autouse makes it apply."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def tiny_backbone(kind: str, seed: int = 0, normalizer: bool = True, **overrides):
+    """A tiny backbone of `kind` with seeded random weights and (optionally) a random normaliser."""
+    torch.manual_seed(seed)
+    model = make_backbone(kind, {**TINY[kind], **overrides}, default_task=1).eval()
+    if normalizer:
+        g = torch.Generator().manual_seed(seed + 100)
+        model.set_normalizer(torch.randn(model.obs_dim, generator=g),
+                             0.5 + torch.rand(model.obs_dim, generator=g),
+                             torch.randn(model.action_dim, generator=g),
+                             0.5 + torch.rand(model.action_dim, generator=g))
+    return model
+
+
+def random_obs(batch: int, seed: int = 0) -> torch.Tensor:
+    return torch.randn(batch, OBS_DIM, generator=torch.Generator().manual_seed(seed))
+
+
+def synthetic_episode(task: str, index: int, keypoints: int, n: int = 120, dt: float = 0.01) -> Episode:
+    """A smooth episode: keypoints fixed per episode (its "layout"), both slaves moving towards
+    them, the master (the action) leading the slave; the gripper closes half way."""
+    rng = np.random.default_rng([index, keypoints])
+    t = np.arange(n) * dt
+    goal = rng.normal(size=(keypoints, 3)) * 0.1
+    kp = np.repeat(goal.reshape(1, -1), n, axis=0) + 0.001 * rng.normal(size=(n, 3 * keypoints))
+    phase = np.minimum(1.0, t / t[-1])[:, None]
+    x_slave = np.zeros((n, 2, 9))
+    x_slave[:, 0, :3] = phase * goal[0]
+    x_slave[:, 1, :3] = phase * goal[-1]
+    x_slave[:, :, 3], x_slave[:, :, 7] = 1.0, 1.0  # R = I: r6d = [1, 0, 0, 0, 1, 0]
+    x_master = x_slave.copy()
+    x_master[:, :, :3] += 0.02 * np.stack([goal[0], goal[-1]])[None]
+    gripper = np.repeat((t > t[-1] / 2)[:, None], 2, axis=1).astype(np.float64)
+    arrays = {"time": t, "keypoints": kp, "x_slave": x_slave, "x_master": x_master, "gripper": gripper}
+    return Episode(task, f"{index:06d}", arrays, {"seed": index, "N": n})
+
+
+def synthetic_episodes(tasks=(("wipe_incline", 5), ("plug_charger", 3)), per_task: int = 3):
+    """task -> episodes, with different keypoint counts (so padding matters)."""
+    return {name: [synthetic_episode(name, i, k) for i in range(per_task)] for name, k in tasks}
