@@ -23,7 +23,7 @@ class ClockBackbone:
     def __init__(self, bad=None):
         self.bad = bad
 
-    def sample_chunk(self, obs, generator):
+    def sample_chunk(self, obs, generator, task=None):
         i = torch.arange(T, dtype=obs.dtype)
         a = torch.zeros(1, T, ACTION_DIM, dtype=obs.dtype)
         a[0, :, 0], a[0, :, 1], a[0, :, 9] = obs[0, 0], i, obs[0, 1]

@@ -90,3 +90,40 @@ def test_committed_svgs_exist_and_match_the_code():
 def test_render_script_writes_an_svg(tmp_path):
     path = render_svg(example_diagrams()["station"], tmp_path / "station.svg")
     assert path.read_text().lstrip().startswith(("<?xml", "<svg"))
+
+
+def test_a_multi_task_backbone_gets_the_padded_observation_its_task_and_its_chunk_refresh():
+    from unireflex_drake.networks.conditioning import pad_observation, task_index
+    from unireflex_drake.networks.registry import make_backbone
+
+    scenario = load_scenario("flip_chip_box_demo", override="{controllers: {reflex: {hidden_dim: 16}}}")
+    torch.manual_seed(0)
+    backbone = make_backbone("wam", {"width": 32, "depth": 1, "heads": 2})
+    diagram = MakeUniReflexDiagram(scenario, backbone, make_reflex_network(scenario, backbone))
+    context = diagram.CreateDefaultContext()
+    station, policy = diagram.GetSubsystemByName("station"), diagram.GetSubsystemByName("chunk_policy")
+    raw = station.GetOutputPort("observation").Eval(station.GetMyContextFromRoot(context))
+    fed = policy.GetInputPort("observation").Eval(policy.GetMyContextFromRoot(context))
+    assert raw.shape == (36,) and fed.shape == (42,)
+    np.testing.assert_array_equal(fed, pad_observation(raw))
+    assert policy._task.tolist() == [task_index("flip_chip_box", backbone.task_names)]
+    assert policy.chunk_period == pytest.approx(16 * 0.1)  # the world model's long chunks
+    fixed = load_scenario("flip_chip_box_demo", override="{controllers: {policy: {execute_steps: 4}}}")
+    assert MakeUniReflexDiagram(fixed, backbone, None).GetSubsystemByName(
+        "chunk_policy").chunk_period == pytest.approx(0.4)
+
+
+def test_without_a_reflex_the_vics_hold_fixed_impedance_on_the_chunk():
+    scenario = load_scenario("wipe_incline_demo")
+    backbone = small_backbone()
+    diagram = MakeUniReflexDiagram(scenario, backbone, None)
+    for name in ("gru_reflex", "left_gate", "right_gate"):
+        assert not diagram.HasSubsystemNamed(name)
+    context = diagram.CreateDefaultContext()
+    diagram.ExecuteInitializationEvents(context)
+    for arm in ("left", "right"):
+        vic = diagram.GetSubsystemByName(f"{arm}_vic")
+        vic_context = vic.GetMyContextFromRoot(context)
+        assert vic.GetInputPort("gate").Eval(vic_context)[0] == 0.0
+        np.testing.assert_array_equal(vic.GetOutputPort("stiffness").Eval(vic_context)[3:],
+                                      scenario.controllers.vic.k_base)

@@ -2,9 +2,13 @@
 
 
 from dataclasses import dataclass, field
+from typing import Optional
 
 from .systems.contact_gate import ContactGateParams
 from .systems.variable_impedance_controller import VicParams
+
+
+DEFAULT_EXECUTE_STEPS = 8
 
 
 @dataclass
@@ -13,20 +17,31 @@ class ChunkPolicyConfig:
 
     # Period of one action of the chunk [s] (10 Hz).
     action_period: float = 0.1
-    # Actions executed before the next chunk is sampled (T_exec ≤ T_slow).
-    execute_steps: int = 8
+    # Actions executed before the next chunk is sampled (T_exec ≤ T_slow); unset: the
+    # backbone's own ``execute_steps`` (the world-action model runs its whole, long chunk), or
+    # DEFAULT_EXECUTE_STEPS for a backbone that declares none.
+    execute_steps: Optional[int] = None
     # Inference latency L: a chunk sampled at t takes effect at t + L [s].
     latency: float = 0.1
 
     def __post_init__(self):
-        if not self.action_period > 0 or self.execute_steps < 1 or self.latency < 0:
+        if not self.action_period > 0 or self.latency < 0 or (
+                self.execute_steps is not None and self.execute_steps < 1):
             raise ValueError(
-                f"controllers.policy needs action_period > 0, execute_steps >= 1, latency >= 0; "
-                f"got {self.action_period}, {self.execute_steps}, {self.latency}")
+                f"controllers.policy needs action_period > 0, execute_steps >= 1 (or unset), "
+                f"latency >= 0; got {self.action_period}, {self.execute_steps}, {self.latency}")
+
+    def resolved_execute_steps(self, backbone=None) -> int:
+        """execute_steps, else the backbone's, else DEFAULT_EXECUTE_STEPS."""
+        if self.execute_steps is not None:
+            return int(self.execute_steps)
+        return int(getattr(backbone, "execute_steps", DEFAULT_EXECUTE_STEPS))
 
     @property
     def chunk_period(self) -> float:
-        return self.action_period * self.execute_steps
+        """The chunk period P = T_exec·action_period (with the default T_exec if unset: the
+        shortest a shipped backbone uses, so the latency check below is the strictest)."""
+        return self.action_period * self.resolved_execute_steps()
 
 
 @dataclass

@@ -51,13 +51,36 @@ def run_rollout(diagram, duration: float, check_period: float = 0.01, progress: 
     """Simulates `diagram` (from ``MakeUniReflexDiagram``) for `duration` seconds from its
     default state, grasps at their layout's start status; returns the simulator (its context
     holds the final state and every logger) and the grasp events."""
+    simulator, events, _ = record_rollout(diagram, duration, (), check_period, progress,
+                                          grasp_tolerance)
+    return simulator, events
+
+
+def record_rollout(diagram, duration: float, ports=(), check_period: float = 0.01,
+                   progress: bool = False, grasp_tolerance=(0.01, 0.1)
+                   ) -> tuple[Simulator, list[str], dict[str, np.ndarray]]:
+    """``run_rollout`` that also samples the diagram's output `ports` and the grasp status at
+    every check: arrays ``time`` (N,), each port (N, size) and ``gripper`` (N, 2) (1 where
+    that arm — left, right — holds an object), at t = 0, check_period, …, duration."""
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
-    diagram.GetSubsystemByName("station").initialize_grasps(context)
+    station = diagram.GetSubsystemByName("station")
+    station.initialize_grasps(context)
     simulator.Initialize()
-    events = []
+    events, samples = [], {name: [] for name in ("time", "gripper", *ports)}
+
+    def sample():
+        samples["time"].append(context.get_time())
+        samples["gripper"].append([float(any(station.is_grasped(context, g.arm, g.object_name)
+                                             for g in station.layout.grasps if g.arm == arm))
+                                   for arm in ("left", "right")])
+        for name in ports:
+            samples[name].append(np.array(diagram.GetOutputPort(name).Eval(context), copy=True))
+
     steps = int(np.ceil(duration / check_period - 1e-9))
     for k in tqdm(range(1, steps + 1), disable=not progress, desc="rollout", unit="slice"):
         events += update_grasps(diagram, context, grasp_tolerance)
+        sample()
         simulator.AdvanceTo(min(duration, k * check_period))
-    return simulator, events
+    sample()
+    return simulator, events, {name: np.asarray(values, float) for name, values in samples.items()}

@@ -66,11 +66,12 @@ class ChunkPolicy(LeafSystem):
 
     Before initialization every output is zero and chunk_count is 0. The backbone is put in eval
     mode and called under ``torch.inference_mode`` with a (1, obs_dim) tensor of ``backbone.dtype``
-    if declared, else its parameters' dtype, else float32; it must keep no changing state itself.
+    if declared, else its parameters' dtype, else float32, and ``task`` (the task index of a
+    task-conditioned backbone; None for one that is not); it must keep no changing state itself.
     """
 
     def __init__(self, backbone: ChunkBackbone, action_period: float = 0.1, execute_steps: int = 8,
-                 latency: float = 0.1, seed: int = 0):
+                 latency: float = 0.1, seed: int = 0, task: int | None = None):
         super().__init__()
         if not isinstance(backbone, ChunkBackbone):
             raise TypeError(f"backbone {type(backbone).__name__} does not satisfy ChunkBackbone")
@@ -92,6 +93,7 @@ class ChunkPolicy(LeafSystem):
         self._T, self._A, self._H, self._obs_dim = T, A, H, int(backbone.obs_dim)
         self._dtype = _torch_dtype(backbone)
         self._action_period, self._latency, self._seed = float(action_period), float(latency), int(seed)
+        self._task = None if task is None else torch.tensor([int(task)])  # (1,) int64
         self.chunk_period = chunk_period
 
         self._active = self.DeclareDiscreteState(T * A)  # (T·A,) row-major chunk
@@ -150,7 +152,8 @@ class ChunkPolicy(LeafSystem):
                                f"at indices {bad.tolist()}: {obs[bad].tolist()} (t={context.get_time()})")
         with torch.inference_mode():
             obs_t = torch.as_tensor(obs, dtype=self._dtype).unsqueeze(0)  # (1, obs_dim)
-            actions, z = self._backbone.sample_chunk(obs_t, _generator(self._seed, index))
+            actions, z = self._backbone.sample_chunk(obs_t, _generator(self._seed, index),
+                                                     task=self._task)
         for name, x, shape in [("actions", actions, (1, self._T, self._A)),
                                ("z", z, (1, self._T, self._H))]:
             if tuple(x.shape) != shape:

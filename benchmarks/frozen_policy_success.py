@@ -1,0 +1,86 @@
+"""Phase I / Phase II success of each shipped frozen backbone, closed loop under fixed impedance
+(no reflex), on held-out seeds of every task.
+
+    python benchmarks/frozen_policy_success.py [--checkpoints checkpoints] [--seeds 50]
+        [--seed0 2000] [--kinds dp flow wam] [--tasks ...] [--duration 12] [--workers 2]
+
+Seeds start at 2000 (the demonstrations use 0… and the demonstrator table 1000…). Prints the
+success counts with 95 % Wilson intervals, and per task the mean of the task's diagnostics
+(e.g. peak contact force, coverage) that show how Phase II goes wrong.
+"""
+
+import argparse
+import os
+from collections import defaultdict
+from concurrent.futures import ProcessPoolExecutor
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from unireflex_drake.tasks import TASKS
+
+
+@lru_cache(maxsize=None)
+def _backbone(path: str):
+    from unireflex_drake.networks.checkpoint import load_checkpoint
+    return load_checkpoint(path)
+
+
+def _one(job):
+    kind, path, task, seed, duration = job
+    import torch
+    torch.set_num_threads(1)
+    from unireflex_drake.evaluation import evaluate_episode
+    from unireflex_drake.scenario import load_scenario
+    scenario = load_scenario(f"{task}_demo", override=f"{{seed: {seed}, duration: {duration}}}")
+    try:
+        return kind, task, seed, evaluate_episode(scenario, _backbone(path))
+    except Exception as error:  # noqa: BLE001 - a failed rollout is a failed episode, reported
+        return kind, task, seed, {"phase_I": 0.0, "phase_II": 0.0, "error": repr(error)[:200]}
+
+
+def main():
+    from unireflex_drake.evaluation import wilson_interval
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoints", default="checkpoints")
+    parser.add_argument("--kinds", nargs="+", default=["dp", "flow", "wam"])
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
+    parser.add_argument("--seeds", type=int, default=50)
+    parser.add_argument("--seed0", type=int, default=2000)
+    parser.add_argument("--duration", type=float, default=12.0)
+    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    args = parser.parse_args()
+    paths = {k: str(Path(args.checkpoints) / f"{k}.safetensors") for k in args.kinds}
+    missing = [p for p in paths.values() if not Path(p).exists()]
+    if missing:
+        parser.error(f"no checkpoint at {missing} (see checkpoints/regenerate.py)")
+    jobs = [(k, paths[k], t, args.seed0 + i, args.duration) for k in args.kinds
+            for t in args.tasks for i in range(args.seeds)]
+    results = defaultdict(list)
+    with ProcessPoolExecutor(args.workers) as pool:
+        for kind, task, seed, result in tqdm(pool.map(_one, jobs), total=len(jobs),
+                                             desc="rollouts"):
+            results[kind, task].append((seed, result))
+    print(f"\n{'backbone':8s} {'task':14s} {'n':>3s} {'Phase I':>22s} {'Phase II':>22s}  diagnostics")
+    for (kind, task), rows in results.items():
+        n = len(rows)
+        cells = []
+        for phase in ("phase_I", "phase_II"):
+            k = int(sum(r[phase] for _, r in rows))
+            lo, hi = wilson_interval(k, n)
+            cells.append(f"{k:3d}/{n} {100 * k / n:5.1f}% [{100 * lo:3.0f},{100 * hi:3.0f}]")
+        keys = [key for key in rows[0][1] if key not in ("phase_I", "phase_II", "error")]
+        diagnostics = ", ".join(f"{key} {np.mean([r.get(key, np.nan) for _, r in rows]):.3g}"
+                                for key in keys)
+        print(f"{kind:8s} {task:14s} {n:3d} {cells[0]:>22s} {cells[1]:>22s}  {diagnostics}")
+    for (kind, task), rows in results.items():
+        for seed, r in rows:
+            if "error" in r:
+                print(f"error: {kind} {task} seed {seed}: {r['error']}")
+
+
+if __name__ == "__main__":
+    main()

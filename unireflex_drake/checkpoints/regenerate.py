@@ -1,0 +1,59 @@
+"""Regenerates the shipped backbone checkpoints from a fresh demonstration dataset.
+
+    python -m unireflex_drake.checkpoints.regenerate [--episodes 200] [--steps 20000]
+        [--data data/demos.zarr] [--workers 2] [--kinds dp flow wam] [--overwrite]
+
+1. collect `episodes` teleoperated demonstrations of every task into `data` (resumable: a
+   rerun completes what is missing; seeds 0…episodes−1);
+2. train each backbone kind on all of them (Stage I, seeded, resumable), and
+3. write its EMA weights in half precision to this folder as ``{kind}.safetensors`` — refused
+   if one is there already, unless `--overwrite`.
+"""
+
+import argparse
+import os
+from pathlib import Path
+
+HERE = Path(__file__).parent
+
+
+def checkpoint_path(kind: str) -> Path:
+    """Where the shipped checkpoint of `kind` lives."""
+    return HERE / f"{kind}.safetensors"
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=200, help="demonstrations per task")
+    parser.add_argument("--steps", type=int, default=20000, help="Stage I optimiser steps")
+    parser.add_argument("--batch-size", type=int, default=128)
+    parser.add_argument("--data", default="data/demos.zarr")
+    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    parser.add_argument("--kinds", nargs="+", default=["dp", "flow", "wam"])
+    parser.add_argument("--overwrite", action="store_true", help="replace existing checkpoints")
+    args = parser.parse_args(argv)
+
+    import torch
+
+    from unireflex_drake.collect import collect
+    from unireflex_drake.tasks import TASKS
+    from unireflex_drake.training.stage1 import Stage1Config, train_stage1
+
+    existing = [str(checkpoint_path(k)) for k in args.kinds if checkpoint_path(k).exists()]
+    if existing and not args.overwrite:
+        parser.error(f"{existing} exist; pass --overwrite to replace them")
+    for task in TASKS:  # 1. the demonstrations
+        collect(task, args.data, episodes=args.episodes, workers=args.workers)
+    torch.set_num_threads(args.workers)
+    for kind in args.kinds:  # 2.–3. Stage I, one checkpoint per kind
+        out = HERE / f"{kind}.training.safetensors"  # the training state sits beside it
+        config = Stage1Config(kind=kind, data=args.data, out=str(out), steps=args.steps,
+                              batch_size=args.batch_size, half=True)
+        train_stage1(config)
+        out.replace(checkpoint_path(kind))
+        config.state_path().unlink(missing_ok=True)
+        print(f"wrote {checkpoint_path(kind)}")
+
+
+if __name__ == "__main__":
+    main()
