@@ -15,6 +15,12 @@
         Stage I: trains one task-conditioned backbone on every task of the store PATH and writes
         its EMA weights, normaliser and config to OUT (safetensors). Resumable: the training
         state is kept in OUT.train_state.pt and a rerun of the same command continues from it.
+    unireflex timing [--scenario NAME] [--override YAML] [--duration S] [--arm {left,right}]
+                     [--window T0 T1] [--contact-at S | --no-contact] [--out DIR]
+        Multirate timing analysis of the scenario's UniReflex diagram (untrained networks:
+        timing depends on rates and sizes, not weights): the schedule check, the latency chain
+        per path (analytic and measured), the compute budget; writes DIR/timing_report.json,
+        DIR/timing_report.md and DIR/timeline.png.
 """
 
 import argparse
@@ -101,6 +107,34 @@ def _train_backbone(args) -> int:
     return 0
 
 
+def _timing(args) -> int:
+    import torch
+
+    from .analysis.unireflex_timing import run_timing_analysis
+
+    torch.set_num_threads(1)  # one core, as the real-time figures in the README
+    contact_at = None if args.no_contact else (float("nan") if args.contact_at is None
+                                               else args.contact_at)
+    report = run_timing_analysis(args.scenario, args.override, args.out, duration=args.duration,
+                                 arm=args.arm, window=tuple(args.window) if args.window else None,
+                                 contact_at=contact_at)
+    objects = report["_objects"]
+    check, budget = objects["check"], objects["budget"]
+    print("schedule: " + ("every block fires at its declared period and offset" if check.ok
+                          else f"{len(check.problems())} problem(s)")
+          + "".join(f"\n  {r.block} {r.event}: {r.status}: {r.message}" for r in check.problems()))
+    for latency in objects["latency"]:
+        measured = "—" if latency.measured is None else f"{latency.measured * 1e3:g} ms"
+        print(f"latency {latency.path.name:14s} analytic {latency.analytic * 1e3:g} ms, measured "
+              f"{measured} (step at {latency.t_step:g} s; over step times "
+              f"{latency.bounds[0] * 1e3:g}-{latency.bounds[1] * 1e3:g} ms)")
+    print(f"real-time factor {budget.real_time_factor:.2f}; " + ", ".join(
+        f"{r.period * 1e3:g} ms rate: {r.margin:.2f}x" for r in budget.rates))
+    files = report["files"]
+    print(f"wrote {files['json']}, {files['markdown']} and {files['timeline']}")
+    return 0 if check.ok and all(l.matches for l in objects["latency"]) else 1
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="unireflex", description=__doc__.split("\n\n")[0])
     commands = parser.add_subparsers(dest="command", required=True)
@@ -141,6 +175,29 @@ def main(argv=None) -> int:
                        help="start again: discard OUT and its training state")
     train.add_argument("--quiet", action="store_true", help="no progress bar")
     train.set_defaults(run=_train_backbone)
+    timing = commands.add_parser(
+        "timing", help="multirate timing analysis: schedule, latency chain, compute budget",
+        description="Times the scenario's UniReflex diagram with an untrained MlpChunkBackbone "
+                    "and an untrained reflex (their outputs set to hold the start pose): timing "
+                    "depends on the blocks' rates and sizes, not on their weights. Exits 1 "
+                    "when a block fires off its declared schedule or a measured latency differs "
+                    "from the analytic one.")
+    timing.add_argument("--scenario", default="wipe_incline_demo",
+                        help="named scenario (default wipe_incline_demo)")
+    timing.add_argument("--override", default=None,
+                        help='YAML override, e.g. "{controllers: {reflex: {period: 0.005}}}"')
+    timing.add_argument("--duration", type=float, default=None,
+                        help="simulated seconds of the record (default 2 chunk periods + L + 0.05)")
+    timing.add_argument("--arm", default="right", choices=("left", "right"),
+                        help="the arm whose latency paths are measured (default right)")
+    timing.add_argument("--window", type=float, nargs=2, metavar=("T0", "T1"), default=None,
+                        help="timeline window [s] (default around the first chunk boundary)")
+    timing.add_argument("--contact-at", type=float, default=None,
+                        help="time of the contact wrench step at the arm's gate in the record "
+                             "(default P + L/2: the timeline shows the gate's switch)")
+    timing.add_argument("--no-contact", action="store_true", help="no contact step in the record")
+    timing.add_argument("--out", default="out/timing", help="output folder")
+    timing.set_defaults(run=_timing)
     args = parser.parse_args(argv)
     try:
         return args.run(args)

@@ -12,14 +12,8 @@
 
 import argparse
 import os
-from pathlib import Path
 
-HERE = Path(__file__).parent
-
-
-def checkpoint_path(kind: str) -> Path:
-    """Where the shipped checkpoint of `kind` lives."""
-    return HERE / f"{kind}.safetensors"
+from unireflex_drake.checkpoints import HERE, checkpoint_path
 
 
 def main(argv=None):
