@@ -1,7 +1,7 @@
 """Phase I / Phase II success of each shipped frozen backbone, closed loop under fixed impedance
 (no reflex), on held-out seeds of every task.
 
-    python benchmarks/frozen_policy_success.py [--checkpoints checkpoints] [--seeds 50]
+    python benchmarks/frozen_policy_success.py [--checkpoints DIR] [--seeds 50]
         [--seed0 2000] [--kinds dp flow wam] [--tasks ...] [--duration 12] [--workers 2]
 
 Seeds start at 2000 (the demonstrations use 0… and the demonstrator table 1000…). Prints the
@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from unireflex_drake.checkpoints import checkpoint_path
 from unireflex_drake.tasks import TASKS
 
 
@@ -45,7 +46,8 @@ def main():
     from unireflex_drake.evaluation import wilson_interval
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--checkpoints", default="checkpoints")
+    parser.add_argument("--checkpoints", default=None,
+                        help="folder of {kind}.safetensors (default: the shipped checkpoints)")
     parser.add_argument("--kinds", nargs="+", default=["dp", "flow", "wam"])
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
     parser.add_argument("--seeds", type=int, default=50)
@@ -53,10 +55,11 @@ def main():
     parser.add_argument("--duration", type=float, default=12.0)
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     args = parser.parse_args()
-    paths = {k: str(Path(args.checkpoints) / f"{k}.safetensors") for k in args.kinds}
+    paths = {k: str(checkpoint_path(k) if args.checkpoints is None
+                    else Path(args.checkpoints) / f"{k}.safetensors") for k in args.kinds}
     missing = [p for p in paths.values() if not Path(p).exists()]
     if missing:
-        parser.error(f"no checkpoint at {missing} (see checkpoints/regenerate.py)")
+        parser.error(f"no checkpoint at {missing} (python -m unireflex_drake.checkpoints.regenerate)")
     jobs = [(k, paths[k], t, args.seed0 + i, args.duration) for k in args.kinds
             for t in args.tasks for i in range(args.seeds)]
     results = defaultdict(list)
