@@ -55,7 +55,28 @@ def check_stats(name: str, value: Tensor, dim: int, positive: bool) -> Tensor:
     return value
 
 
-class MlpChunkBackbone(nn.Module):
+class NormalizerMixin:
+    """Observation and action statistics as buffers of an nn.Module with ``obs_dim`` and
+    ``action_dim``: obs_mean/obs_std (obs_dim,), action_mean/action_std (action_dim,), the
+    identity until ``set_normalizer``."""
+
+    def register_normalizer(self) -> None:
+        for name, dim, value in (("obs_mean", self.obs_dim, 0.0), ("obs_std", self.obs_dim, 1.0),
+                                 ("action_mean", self.action_dim, 0.0),
+                                 ("action_std", self.action_dim, 1.0)):
+            self.register_buffer(name, torch.full((dim,), value))
+
+    def set_normalizer(self, obs_mean, obs_std, action_mean, action_std) -> None:
+        """Set the (obs_dim,) and (action_dim,) statistics; std must be finite and > 0."""
+        stats = [("obs_mean", obs_mean, self.obs_dim, False), ("obs_std", obs_std, self.obs_dim, True),
+                 ("action_mean", action_mean, self.action_dim, False),
+                 ("action_std", action_std, self.action_dim, True)]
+        checked = [check_stats(*s) for s in stats]  # validate all before changing any
+        for (name, *_), value in zip(stats, checked):
+            getattr(self, name).copy_(value)
+
+
+class MlpChunkBackbone(NormalizerMixin, nn.Module):
     """Deterministic stand-in backbone: obs -> MLP Phi_dec -> z (B, T_slow, H) -> w_out per step.
 
     The generator and the task are accepted and ignored (there is no sampling, no task
@@ -83,19 +104,7 @@ class MlpChunkBackbone(nn.Module):
         layers += [nn.Linear(width_in, self.horizon * self.latent_dim), nn.SiLU()]
         self.phi_dec = nn.Sequential(*layers)
         self.w_out = nn.Linear(self.latent_dim, self.action_dim)
-        self.register_buffer("obs_mean", torch.zeros(self.obs_dim))
-        self.register_buffer("obs_std", torch.ones(self.obs_dim))
-        self.register_buffer("action_mean", torch.zeros(self.action_dim))
-        self.register_buffer("action_std", torch.ones(self.action_dim))
-
-    def set_normalizer(self, obs_mean, obs_std, action_mean, action_std) -> None:
-        """Set the (obs_dim,) and (action_dim,) statistics; std must be finite and > 0."""
-        stats = [("obs_mean", obs_mean, self.obs_dim, False), ("obs_std", obs_std, self.obs_dim, True),
-                 ("action_mean", action_mean, self.action_dim, False),
-                 ("action_std", action_std, self.action_dim, True)]
-        checked = [check_stats(*s) for s in stats]  # validate all before changing any
-        for (name, *_), value in zip(stats, checked):
-            getattr(self, name).copy_(value)
+        self.register_normalizer()
 
     @property
     def final_projection(self) -> nn.Module:

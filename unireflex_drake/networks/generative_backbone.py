@@ -15,7 +15,7 @@ from typing import Any, ClassVar, Mapping
 import torch
 from torch import Tensor, nn
 
-from unireflex_drake.networks.chunk_backbone import ACTION_DIM, check_stats
+from unireflex_drake.networks.chunk_backbone import ACTION_DIM, NormalizerMixin
 from unireflex_drake.networks.conditioning import OBS_DIM, TASK_NAMES, resolve_task
 from unireflex_drake.networks.latent_hook import LatentHook
 
@@ -73,7 +73,7 @@ def masked_mse(pred: Tensor, target: Tensor, mask: Tensor | None) -> Tensor:
     return (err * m).sum() / (m.sum() * err.shape[-1]).clamp_min(1.0)
 
 
-class GenerativeBackbone(nn.Module):
+class GenerativeBackbone(NormalizerMixin, nn.Module):
     """Base of the task-conditioned backbones; satisfies ``chunk_backbone.ChunkBackbone``.
 
     Buffers: obs_mean/obs_std (obs_dim,), action_mean/action_std (action_dim,) (identity by
@@ -100,10 +100,7 @@ class GenerativeBackbone(nn.Module):
         if default_task is not None:
             resolve_task(default_task, None, self.num_tasks, 1, self.task_names)
         self.default_task = default_task
-        self.register_buffer("obs_mean", torch.zeros(self.obs_dim))
-        self.register_buffer("obs_std", torch.ones(self.obs_dim))
-        self.register_buffer("action_mean", torch.zeros(self.action_dim))
-        self.register_buffer("action_std", torch.ones(self.action_dim))
+        self.register_normalizer()
 
     # ---- to be defined by each kind -----------------------------------------------------------
     @property
@@ -129,15 +126,6 @@ class GenerativeBackbone(nn.Module):
     def config_dict(self) -> dict[str, Any]:
         """{"kind": ..., **config} (JSON-able): what a checkpoint stores to rebuild the model."""
         return {"kind": self.kind, **self.config.to_dict()}
-
-    def set_normalizer(self, obs_mean, obs_std, action_mean, action_std) -> None:
-        """Set the (obs_dim,) and (action_dim,) statistics; std must be finite and > 0."""
-        stats = [("obs_mean", obs_mean, self.obs_dim, False), ("obs_std", obs_std, self.obs_dim, True),
-                 ("action_mean", action_mean, self.action_dim, False),
-                 ("action_std", action_std, self.action_dim, True)]
-        checked = [check_stats(*s) for s in stats]  # validate all before changing any
-        for (name, *_), value in zip(stats, checked):
-            getattr(self, name).copy_(value)
 
     def normalize_obs(self, obs: Tensor) -> Tensor:
         """Check obs (B, obs_dim) (shape, finite) and normalise it."""
