@@ -25,13 +25,14 @@ from unireflex_drake.networks.generative_backbone import BackboneConfig, Generat
 
 
 @dataclass(frozen=True)
-class FlowExpertConfig(BackboneConfig):
+class FlowTransformerConfig(BackboneConfig):
+    """What the two flow-matching transformers (π0-style expert, world-action model) share."""
+
     width: int = 128  # H
-    depth: int = 4  # ExpertBlocks
+    depth: int = 4  # transformer blocks
     heads: int = 4
     mlp_ratio: int = 4
-    obs_tokens: int = 4  # prefix tokens from the observation (plus one task token)
-    num_inference_steps: int = 10  # K (Euler)
+    obs_tokens: int = 4  # tokens from the observation
     time_alpha: float = 1.5  # t ~ Beta(time_alpha, 1) in training (π0)
 
     @property
@@ -44,6 +45,11 @@ class FlowExpertConfig(BackboneConfig):
             raise ValueError(f"width {self.width} must be divisible by heads {self.heads}")
         if not self.time_alpha > 0:
             raise ValueError(f"time_alpha must be > 0, got {self.time_alpha}")
+
+
+@dataclass(frozen=True)
+class FlowExpertConfig(FlowTransformerConfig):
+    num_inference_steps: int = 10  # K (Euler); obs_tokens: the prefix (plus one task token)
 
 
 def _split_heads(x: Tensor, heads: int) -> Tensor:

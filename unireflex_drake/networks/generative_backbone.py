@@ -8,6 +8,7 @@ A subclass defines ``kind``, ``config_class``, ``latent_layout``, the ``final_pr
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar, Mapping
@@ -21,7 +22,7 @@ from unireflex_drake.networks.latent_hook import LatentHook
 
 
 @dataclass(frozen=True)
-class BackboneConfig:
+class BackboneConfig(abc.ABC):
     """Fields every backbone has; subclasses add their widths and sampler settings."""
 
     obs_dim: int = OBS_DIM  # padded observation width (conditioning.py)
@@ -33,8 +34,9 @@ class BackboneConfig:
     ANY_INT_FIELDS: ClassVar[tuple[str, ...]] = ()
 
     @property
+    @abc.abstractmethod
     def latent_dim(self) -> int:  # H
-        raise NotImplementedError
+        """The latent width H (each kind derives it from its widths)."""
 
     def validate(self) -> None:
         """Raise ValueError naming the field and value of any bad setting (integers >= 1)."""
@@ -73,7 +75,7 @@ def masked_mse(pred: Tensor, target: Tensor, mask: Tensor | None) -> Tensor:
     return (err * m).sum() / (m.sum() * err.shape[-1]).clamp_min(1.0)
 
 
-class GenerativeBackbone(NormalizerMixin, nn.Module):
+class GenerativeBackbone(NormalizerMixin, nn.Module, metaclass=abc.ABCMeta):
     """Base of the task-conditioned backbones; satisfies ``chunk_backbone.ChunkBackbone``.
 
     Buffers: obs_mean/obs_std (obs_dim,), action_mean/action_std (action_dim,) (identity by
@@ -104,19 +106,19 @@ class GenerativeBackbone(NormalizerMixin, nn.Module):
 
     # ---- to be defined by each kind -----------------------------------------------------------
     @property
+    @abc.abstractmethod
     def final_projection(self) -> nn.Module:
         """W_out of Eq. (2); z is its input at the last step."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def _sample(self, obs: Tensor, task: Tensor, generator: torch.Generator | None):
         """Normalised obs (B, obs_dim), task (B,) -> normalised actions (B, T, A), or a tuple
         (those actions, a dict of extra predictions)."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def _loss(self, obs: Tensor, task: Tensor, action: Tensor, mask: Tensor,
               generator: torch.Generator | None, batch: Mapping[str, Tensor]) -> Tensor:
         """Normalised obs (B, obs_dim), task (B,), action (B, T, A), mask (B, T) -> scalar loss."""
-        raise NotImplementedError
 
     def future_obs_offsets(self) -> tuple[int, ...]:
         """Action steps ahead at which ``loss`` needs batch["future_obs"] (none by default)."""

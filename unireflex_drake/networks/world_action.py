@@ -23,40 +23,28 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from unireflex_drake.networks.embeddings import sinusoidal_embedding
-from unireflex_drake.networks.flow_expert import _split_heads
+from unireflex_drake.networks.flow_expert import FlowTransformerConfig, _split_heads
 from unireflex_drake.networks.flow_matching import euler, interpolate, sample_time
-from unireflex_drake.networks.generative_backbone import BackboneConfig, GenerativeBackbone, masked_mse
+from unireflex_drake.networks.generative_backbone import GenerativeBackbone, masked_mse
 
 
 @dataclass(frozen=True)
-class WorldActionConfig(BackboneConfig):
-    width: int = 128  # H
-    depth: int = 4  # DiT blocks
-    heads: int = 4
-    mlp_ratio: int = 4
-    obs_tokens: int = 4  # clean tokens of the current observation
+class WorldActionConfig(FlowTransformerConfig):
+    # depth: DiT blocks; obs_tokens: clean tokens of the current observation
     future_frames: int = 4  # F predicted observation latents
     frame_stride: int = 4  # action steps between them: +4, +8, +12, +16
     obs_latent_dim: int = 32  # width of E's output
     obs_loss_weight: float = 1.0  # weight of the observation-latent flow loss
     tokenizer_seed: int = 0  # draws E
     num_inference_steps: int = 8  # K (Euler)
-    time_alpha: float = 1.5
     ANY_INT_FIELDS: ClassVar[tuple[str, ...]] = ("tokenizer_seed",)
-
-    @property
-    def latent_dim(self) -> int:
-        return self.width
 
     def validate(self) -> None:
         super().validate()
-        if self.width % self.heads:
-            raise ValueError(f"width {self.width} must be divisible by heads {self.heads}")
         if self.obs_latent_dim > self.obs_dim:
             raise ValueError(f"obs_latent_dim {self.obs_latent_dim} must be <= obs_dim {self.obs_dim}")
-        if not (self.time_alpha > 0 and self.obs_loss_weight >= 0):
-            raise ValueError(f"need time_alpha > 0 and obs_loss_weight >= 0, got {self.time_alpha}, "
-                             f"{self.obs_loss_weight}")
+        if not self.obs_loss_weight >= 0:
+            raise ValueError(f"obs_loss_weight must be >= 0, got {self.obs_loss_weight}")
 
 
 def _modulate(x: Tensor, shift: Tensor, scale: Tensor) -> Tensor:
