@@ -1,7 +1,8 @@
 """Phase I / Phase II success of each shipped frozen backbone, closed loop under fixed impedance
-(no reflex), on held-out seeds of every task.
+(no reflex) — or, with ``--reflex``, the full UniReflex diagram with the reflex trained on it —
+on held-out seeds of every task.
 
-    python benchmarks/frozen_policy_success.py [--checkpoints DIR] [--seeds 50]
+    python benchmarks/frozen_policy_success.py [--checkpoints DIR] [--seeds 50] [--reflex]
         [--seed0 2000] [--kinds dp flow wam] [--tasks ...] [--duration 12] [--workers 2]
 
 Seeds start at 2000 (the demonstrations use 0… and the demonstrator table 1000…). Prints the
@@ -19,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from unireflex_drake.checkpoints import checkpoint_path
+from unireflex_drake.checkpoints import checkpoint_path, reflex_checkpoint_path
 from unireflex_drake.tasks import TASKS
 
 
@@ -29,15 +30,22 @@ def _backbone(path: str):
     return load_checkpoint(path)
 
 
+@lru_cache(maxsize=None)
+def _reflex(path: str, backbone_path: str):
+    from unireflex_drake.networks.reflex_checkpoint import load_reflex
+    return load_reflex(path, _backbone(backbone_path))
+
+
 def _one(job):
-    kind, path, task, seed, duration = job
+    kind, path, reflex_path, task, seed, duration = job
     import torch
     torch.set_num_threads(1)
     from unireflex_drake.evaluation import evaluate_episode
     from unireflex_drake.scenario import load_scenario
     scenario = load_scenario(f"{task}_demo", override=f"{{seed: {seed}, duration: {duration}}}")
     try:
-        return kind, task, seed, evaluate_episode(scenario, _backbone(path))
+        reflex = None if reflex_path is None else _reflex(reflex_path, path)
+        return kind, task, seed, evaluate_episode(scenario, _backbone(path), reflex)
     except Exception as error:  # noqa: BLE001 - a failed rollout is a failed episode, reported
         return kind, task, seed, {"phase_I": 0.0, "phase_II": 0.0, "error": repr(error)[:200]}
 
@@ -48,6 +56,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoints", default=None,
                         help="folder of {kind}.safetensors (default: the shipped checkpoints)")
+    parser.add_argument("--reflex", action="store_true",
+                        help="UniReflex: add the reflex trained on each backbone (reflex_{kind}.safetensors)")
     parser.add_argument("--kinds", nargs="+", default=["dp", "flow", "wam"])
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
     parser.add_argument("--seeds", type=int, default=50)
@@ -57,17 +67,22 @@ def main():
     args = parser.parse_args()
     paths = {k: str(checkpoint_path(k) if args.checkpoints is None
                     else Path(args.checkpoints) / f"{k}.safetensors") for k in args.kinds}
-    missing = [p for p in paths.values() if not Path(p).exists()]
+    reflexes = {k: (str(reflex_checkpoint_path(k) if args.checkpoints is None
+                        else Path(args.checkpoints) / f"reflex_{k}.safetensors") if args.reflex else None)
+                for k in args.kinds}
+    missing = [p for p in [*paths.values(), *reflexes.values()] if p and not Path(p).exists()]
     if missing:
-        parser.error(f"no checkpoint at {missing} (python -m unireflex_drake.checkpoints.regenerate)")
-    jobs = [(k, paths[k], t, args.seed0 + i, args.duration) for k in args.kinds
+        parser.error(f"no checkpoint at {missing} (python -m unireflex_drake.checkpoints.regenerate, "
+                     f"regenerate_reflex)")
+    jobs = [(k, paths[k], reflexes[k], t, args.seed0 + i, args.duration) for k in args.kinds
             for t in args.tasks for i in range(args.seeds)]
     results = defaultdict(list)
     with ProcessPoolExecutor(args.workers) as pool:
         for kind, task, seed, result in tqdm(pool.map(_one, jobs), total=len(jobs),
                                              desc="rollouts"):
             results[kind, task].append((seed, result))
-    print(f"\n{'backbone':8s} {'task':14s} {'n':>3s} {'Phase I':>22s} {'Phase II':>22s}  diagnostics")
+    print(f"\n{'UniReflex' if args.reflex else 'frozen backbone under fixed impedance'}")
+    print(f"{'backbone':8s} {'task':14s} {'n':>3s} {'Phase I':>22s} {'Phase II':>22s}  diagnostics")
     for (kind, task), rows in results.items():
         n = len(rows)
         cells = []

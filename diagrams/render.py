@@ -1,4 +1,5 @@
-"""Regenerates the committed diagram SVGs: python diagrams/render.py [OUT_DIR]."""
+"""Regenerates the diagram gallery, an SVG of every diagram variant stamped with the hash of its
+normalised DOT (unireflex_drake/graphviz.py): python diagrams/render.py [OUT_DIR]."""
 
 import sys
 from pathlib import Path

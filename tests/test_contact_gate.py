@@ -12,7 +12,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
-from unireflex_drake.systems.contact_gate import ContactGate, ContactGateParams, smoothstep
+from unireflex_drake.systems.contact_gate import STATE_SIZE, ContactGate, ContactGateParams, smoothstep
 
 H = 0.001  # default period
 TOL = 1e-12
@@ -325,6 +325,51 @@ def test_property_gate_in_range_and_slope_bounded(p, sequence):
     assert np.all(np.isfinite(logs["filtered_force"])) and np.all(logs["filtered_force"] >= 0.0)
 
 
+@settings(max_examples=60, deadline=None)
+@given(p=params_strategy, sequence=st.lists(
+    st.tuples(st.lists(bounded, min_size=6, max_size=6), st.integers(1, 40), st.booleans(),
+              st.booleans()), min_size=1, max_size=20))
+def test_property_gate_with_inhibit_and_dead_sensor_in_range_and_slope_bounded(p, sequence):
+    """Hold mode: NaN samples (a dead sensor) and the safe stop's inhibit anywhere in the input
+    keep g in [0, 1] with the same slope bound, and inhibit never lets g rise."""
+    p.on_nonfinite_wrench = "hold"
+    gate = ContactGate(p)
+    context = gate.CreateDefaultContext()
+    g_prev, k = 0.0, 0
+    for w, n, nan, inhibit in sequence:
+        gate.GetInputPort("inhibit").FixValue(context, [1.0 if inhibit else 0.0])
+        gate.GetInputPort("wrench").FixValue(context, np.full(6, np.nan) if nan else w)
+        for _ in range(n):
+            context.SetTime(k * p.period)
+            context.SetDiscreteState(gate.EvalUniquePeriodicDiscreteUpdate(context))
+            g = gate.GetOutputPort("gate").Eval(context)[0]
+            assert 0.0 <= g <= 1.0 and abs(g - g_prev) <= p.max_gate_step + TOL
+            assert not (inhibit and g > g_prev)
+            g_prev, k = g, k + 1
+
+
+def test_inhibit_ramps_an_open_gate_down_and_keeps_it_shut():
+    p = ContactGateParams()
+    gate = ContactGate(p)
+    context, logs = step_gate(gate, wrenches_from_fz(np.full(400, 20.0)))
+    assert logs["gate"][-1] == 1.0
+    gate.GetInputPort("inhibit").FixValue(context, [1.0])
+    _, logs = step_gate(gate, wrenches_from_fz(np.full(400, 20.0)), context)
+    n = int(round(p.ramp_time / p.period))
+    assert logs["gate"][n - 2] > 0.0 and np.all(logs["gate"][n:] == 0.0)
+    assert np.all(logs["in_contact"] == 0.0)
+
+
+def test_hold_mode_counts_nonfinite_samples_and_keeps_the_state():
+    gate = ContactGate(ContactGateParams(on_nonfinite_wrench="hold"))
+    context, logs = step_gate(gate, wrenches_from_fz(np.full(400, 20.0)))
+    before = context.get_discrete_state_vector().value()[:4].copy()
+    context, _ = step_gate(gate, wrenches_from_fz(np.full(30, np.nan)), context)
+    x = context.get_discrete_state_vector().value()
+    np.testing.assert_array_equal(x[:4], before)
+    assert x[4] == 30 and x[5] == pytest.approx(0.399)  # step_gate resumes at the last time
+
+
 # --- errors --------------------------------------------------------------------------------------
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 @pytest.mark.parametrize("index", [0, 5])
@@ -387,14 +432,15 @@ def test_ports_names_sizes_and_name():
     gate = ContactGate()
     assert gate.get_name() == "contact_gate"
     assert ContactGate(name="right.contact_gate").get_name() == "right.contact_gate"
-    assert gate.num_input_ports() == 1 and gate.GetInputPort("wrench").size() == 6
+    assert gate.num_input_ports() == 2 and gate.GetInputPort("wrench").size() == 6
+    assert gate.GetInputPort("inhibit").size() == 1
     assert [(gate.get_output_port(i).get_name(), gate.get_output_port(i).size())
             for i in range(gate.num_output_ports())] == [
         ("gate", 1), ("in_contact", 1), ("filtered_force", 1)]
     assert not gate.HasAnyDirectFeedthrough()
     context = gate.CreateDefaultContext()
     assert context.num_discrete_state_groups() == 1
-    assert context.get_discrete_state_vector().size() == 4
+    assert context.get_discrete_state_vector().size() == STATE_SIZE == 6
     assert gate.GetUniquePeriodicDiscreteUpdateAttribute().period_sec() == H
     assert ContactGate(ContactGateParams(period=0.002)).GetUniquePeriodicDiscreteUpdateAttribute(
         ).period_sec() == 0.002

@@ -28,7 +28,9 @@ def test_record_rollout_samples_every_check_and_the_grasp_status():
     assert arrays["keypoints_true"].shape == (21, 15) and arrays["right.tcp_pose"].shape == (21, 9)
     # The left hand holds the board at the start; the untrained policy's gripper command (~0)
     # opens it at the first check, which the status records from then on.
-    assert events == ["t=0.000 left releases board"]
+    # (An untrained MLP's first chunk jerks the arms: their safe stops are in the log too.)
+    assert events[0] == "t=0.000 left releases board"
+    assert all(" safe stop: " in e for e in events[1:])
     np.testing.assert_array_equal(arrays["gripper"], np.zeros((21, 2)))
 
 

@@ -1,10 +1,8 @@
 """Closed-loop rollouts: the policy's gripper command closes and opens the grasp constraints."""
 
-import numpy as np
 import torch
 
-from unireflex_drake.diagram import MakeUniReflexDiagram, make_reflex_network
-from unireflex_drake.networks import REFLEX_OUTPUT_DIM, REFLEX_SLICES, MlpChunkBackbone
+from unireflex_drake.diagram import MakeUniReflexDiagram, holding_networks
 from unireflex_drake.pose import pose_from_transform
 from unireflex_drake.rollout import run_rollout
 from unireflex_drake.scenario import load_scenario
@@ -20,15 +18,8 @@ def holding_policy(scenario, right_target, right_gripper: float):
     layout = MakeBimanualStation(scenario).layout
     targets = {"left": pose_from_transform(layout.initial_tcp_poses["left"]),
                "right": pose_from_transform(right_target)}
-    backbone = MlpChunkBackbone(obs_dim=33, latent_dim=16, widths=(32,))
-    mean = np.concatenate([targets["left"], [1.0], targets["right"], [right_gripper]])
-    backbone.set_normalizer(np.zeros(33), np.ones(33), mean, np.full(20, 1e-5))
-    reflex = make_reflex_network(scenario, backbone)
-    out_mean, out_std = np.zeros(REFLEX_OUTPUT_DIM), np.ones(REFLEX_OUTPUT_DIM)
-    for arm, fields in REFLEX_SLICES.items():
-        out_mean[fields["x_reflex"]] = targets[arm]
-        out_std[fields["x_reflex"]] = out_std[fields["F_ref"]] = 1e-5
-    reflex.set_normalizer(np.zeros(reflex.feedback_dim), np.ones(reflex.feedback_dim), out_mean, out_std)
+    backbone, reflex = holding_networks(scenario, targets, {"left": 1.0, "right": right_gripper}, 33,
+                                        latent_dim=16, widths=(32,))
     return MakeUniReflexDiagram(scenario, backbone, reflex)
 
 

@@ -43,3 +43,13 @@ def test_bad_scenarios_are_refused_with_the_value_named(override, message):
 def test_unknown_scenario_names_the_known_ones():
     with pytest.raises(KeyError, match="wipe_incline_demo"):
         load_scenario("no_such_scenario")
+
+
+def test_safety_tank_and_faults_sections_default_to_the_panda_on_and_nothing_injected():
+    s = load_scenario("wipe_incline_demo")
+    assert s.controllers.safety.enabled and s.controllers.energy_tank.enabled
+    assert s.controllers.safety.joint_torque == [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0]
+    assert not s.faults.any_injected and s.controllers.gate.on_nonfinite_wrench == "hold"
+    off = load_scenario("wipe_incline_demo", override="{controllers: {safety: {enabled: false}, "
+                        "energy_tank: {enabled: false}}, faults: {wrench: {mode: dropout}}}")
+    assert not off.controllers.safety.enabled and off.faults.any_injected

@@ -1,15 +1,20 @@
-"""The shipped Stage I checkpoints: they load as what they claim, and they are trained — from a
+"""The shipped checkpoints. Stage I: they load as what they claim, and they are trained — from a
 station's first observation each one commands both hands to (near) where they start, as every
-demonstration does, holding the left grasp closed where the left arm holds something."""
+demonstration does, holding the left grasp closed where the left arm holds something. Stage II:
+each reflex loads for its own backbone only, holds still at rest, and runs in the diagram."""
 
 import numpy as np
 import pytest
 import torch
 
-from unireflex_drake.checkpoints import checkpoint_path
-from unireflex_drake.networks.checkpoint import load_checkpoint, read_checkpoint
+from unireflex_drake.checkpoints import checkpoint_path, reflex_checkpoint_path
+from unireflex_drake.diagram import MakeUniReflexDiagram
+from unireflex_drake.networks.checkpoint import CheckpointError, load_checkpoint, read_checkpoint
+from unireflex_drake.networks.reflex_checkpoint import load_reflex, read_reflex
+from unireflex_drake.networks.reflex_gru import REFLEX_SLICES
 from unireflex_drake.networks.conditioning import pad_observation
 from unireflex_drake.networks.registry import BACKBONES
+from unireflex_drake.rollout import run_episode
 from unireflex_drake.scenario import load_scenario
 from unireflex_drake.station.bimanual_station import MakeBimanualStation
 from unireflex_drake.tasks import TASKS
@@ -57,3 +62,45 @@ def test_trained_policies_start_where_the_demonstrations_start(kind, first_obser
             assert error < 0.03, f"{kind} {task}: first {arm} target {error * 100:.1f} cm off"
         if left_holds:
             assert first[9] > 0.5, f"{kind} {task}: the left hand lets go at the start"
+
+
+# --- the shipped reflexes (Stage II on each shipped backbone) ----------------------------------
+REFLEX_KINDS = [k for k in BACKBONES if reflex_checkpoint_path(k).exists()]
+
+
+def test_every_reflex_is_shipped():
+    assert REFLEX_KINDS == list(BACKBONES), f"missing: {set(BACKBONES) - set(REFLEX_KINDS)}"
+
+
+@pytest.mark.parametrize("kind", REFLEX_KINDS)
+def test_reflex_belongs_to_its_backbone_and_holds_still_at_rest(kind, first_observations):
+    """Loads for its own backbone only; at rest (no force, no motion) it commands the pose where
+    the arm is (the residual Δ within 2 cm), a moderate F_ref and Φ_K in [0, 1]."""
+    torch.set_num_threads(1)
+    path = reflex_checkpoint_path(kind)
+    assert path.stat().st_size < 4e6 and read_reflex(path)[0]["parameter_dtype"] == "float16"
+    backbone = load_checkpoint(checkpoint_path(kind))
+    for other in (k for k in KINDS if k != kind):
+        with pytest.raises(CheckpointError, match=f"reflex for a '{kind}' backbone"):
+            load_reflex(path, load_checkpoint(checkpoint_path(other)))
+    reflex = load_reflex(path, backbone, fast_steps_per_action=10)
+    for task, (obs, _) in first_observations.items():
+        padded = torch.as_tensor(pad_observation(obs), dtype=torch.float32)[None]
+        _, z = backbone.sample_chunk(padded, torch.Generator().manual_seed(0), task=task)
+        pose = torch.as_tensor(obs[-18:], dtype=torch.float32)[None]  # both TCP poses
+        feedback = torch.cat([torch.zeros(1, 12), pose, torch.zeros(1, 12)], dim=1)
+        with torch.no_grad():
+            out = reflex.forward_sequence(z, pose, feedback[:, None].repeat(1, 5, 1))[0, -1]
+        for arm, offset in (("left", 0), ("right", 9)):
+            sl = REFLEX_SLICES[arm]
+            assert torch.linalg.norm(out[sl["x_reflex"]][:3] - pose[0, offset:offset + 3]) < 0.02, (task, arm)
+            assert torch.linalg.norm(out[sl["F_ref"]]) < 40.0, (task, arm)
+            assert 0.0 <= out[sl["Phi_K"]].min() and out[sl["Phi_K"]].max() <= 1.0
+
+
+def test_the_full_unireflex_diagram_runs_with_a_shipped_reflex():
+    scenario = load_scenario("wipe_incline_demo", override="{seed: 2000}")
+    backbone = load_checkpoint(checkpoint_path("dp"))
+    diagram = MakeUniReflexDiagram(scenario, backbone, load_reflex(reflex_checkpoint_path("dp"), backbone))
+    log = run_episode(diagram, 0.3, ("right.wrench",), seed=scenario.seed)
+    assert log.status == "ok" and np.isfinite(log.arrays["right.wrench"]).all()

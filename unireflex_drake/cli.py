@@ -15,6 +15,12 @@
         Stage I: trains one task-conditioned backbone on every task of the store PATH and writes
         its EMA weights, normaliser and config to OUT (safetensors). Resumable: the training
         state is kept in OUT.train_state.pt and a rerun of the same command continues from it.
+    unireflex train-reflex --backbone CKPT --data PATH --out PATH [--epochs N] [--seed S]
+                           [--batch-size B] [--tasks T ...] [--half] [--threads N] [--overwrite]
+                           [--quiet]
+        Stage II: trains the reflex on top of the frozen backbone CKPT (only the reflex's
+        parameters are optimised) on every task of PATH, caching the backbone's latents beside
+        OUT; writes the best-validation reflex to OUT and prints its held-out test metrics.
     unireflex timing [--scenario NAME] [--override YAML] [--duration S] [--arm {left,right}]
                      [--window T0 T1] [--contact-at S | --no-contact] [--out DIR]
         Multirate timing analysis of the scenario's UniReflex diagram (untrained networks:
@@ -107,6 +113,31 @@ def _train_backbone(args) -> int:
     return 0
 
 
+def _train_reflex(args) -> int:
+    import json
+
+    import torch
+
+    from .training.stage2 import Stage2Config, train_stage2
+
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
+    config = Stage2Config(backbone=args.backbone, data=args.data, out=args.out, epochs=args.epochs,
+                          seed=args.seed, batch_size=args.batch_size, half=args.half,
+                          tasks=list(args.tasks or []))
+    try:
+        result = train_stage2(config, progress=not args.quiet, overwrite=args.overwrite)
+    except (FileExistsError, FileNotFoundError) as error:
+        print(f"unireflex train-reflex: error: {error}", file=sys.stderr)
+        return 2
+    print(f"{result.out}: reflex of {result.num_parameters} parameters "
+          f"({100 * result.num_parameters / result.backbone_parameters:.2f} % of the frozen "
+          f"backbone's {result.backbone_parameters}), best epoch {result.best_epoch}, "
+          f"{result.wall_s:.1f} s; held-out test metrics:")
+    print(json.dumps(result.metrics, indent=1))
+    return 0
+
+
 def _timing(args) -> int:
     import torch
 
@@ -175,6 +206,19 @@ def main(argv=None) -> int:
                        help="start again: discard OUT and its training state")
     train.add_argument("--quiet", action="store_true", help="no progress bar")
     train.set_defaults(run=_train_backbone)
+    reflex = commands.add_parser("train-reflex", help="Stage II: train the reflex on a frozen backbone")
+    reflex.add_argument("--backbone", required=True, help="the frozen backbone's checkpoint")
+    reflex.add_argument("--data", required=True, help="the demonstration store (every task in it)")
+    reflex.add_argument("--out", required=True, help="the reflex checkpoint to write (.safetensors)")
+    reflex.add_argument("--epochs", type=int, default=30, help="epochs (default 30)")
+    reflex.add_argument("--seed", type=int, default=0, help="split, initialisation, batches, z noise")
+    reflex.add_argument("--batch-size", type=int, default=64, help="windows per step (default 64)")
+    reflex.add_argument("--tasks", nargs="+", default=None, help="only these tasks (default all)")
+    reflex.add_argument("--half", action="store_true", help="store the parameters in float16")
+    reflex.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    reflex.add_argument("--overwrite", action="store_true", help="replace OUT")
+    reflex.add_argument("--quiet", action="store_true", help="no progress bar")
+    reflex.set_defaults(run=_train_reflex)
     timing = commands.add_parser(
         "timing", help="multirate timing analysis: schedule, latency chain, compute budget",
         description="Times the scenario's UniReflex diagram with an untrained MlpChunkBackbone "

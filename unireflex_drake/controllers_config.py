@@ -5,6 +5,8 @@ from dataclasses import dataclass, field
 from typing import Optional
 
 from .systems.contact_gate import ContactGateParams
+from .systems.energy_tank import EnergyTankConfig
+from .systems.safety_limits import SafetyLimits
 from .systems.variable_impedance_controller import VicParams
 
 
@@ -65,11 +67,19 @@ class ControllersConfig:
 
     policy: ChunkPolicyConfig = field(default_factory=ChunkPolicyConfig)
     reflex: ReflexConfig = field(default_factory=ReflexConfig)
-    gate: ContactGateParams = field(default_factory=ContactGateParams)
+    # In a diagram a dead wrist sensor must not stop the episode: the gate holds (and the
+    # safety limits stop the arm).
+    gate: ContactGateParams = field(
+        default_factory=lambda: ContactGateParams(on_nonfinite_wrench="hold"))
     vic: VicParams = field(default_factory=VicParams)
+    # Safety limits and safe stop of each VIC (defaults: the Franka Panda's published limits).
+    safety: SafetyLimits = field(default_factory=SafetyLimits)
+    # Energy tank guarding the VIC's stiffness changes (passivity; off for the ablation).
+    energy_tank: EnergyTankConfig = field(default_factory=EnergyTankConfig)
 
     def __post_init__(self):
-        for part in (self.policy, self.reflex, self.gate, self.vic):
+        for part in (self.policy, self.reflex, self.gate, self.vic, self.safety,
+                     self.energy_tank):
             part.__post_init__()
 
     def check_against(self, station) -> None:

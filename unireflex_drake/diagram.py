@@ -13,7 +13,10 @@ from .scenario import Scenario
 from .station.bimanual_station import ARMS, BimanualStation, MakeBimanualStation, arm_base_pose
 from .systems.chunk_policy import ChunkPolicy
 from .systems.contact_gate import ContactGate
+from .systems.gate_arming import GateArming
+from .systems.faults import ReflexOutputFault, WrenchFault
 from .systems.gru_reflex import GruReflex
+from .systems.policy_overrun import OverrunChunkPolicy
 from .systems.tcp_bias import TcpBias
 from .systems.variable_impedance_controller import VariableImpedanceController
 
@@ -40,6 +43,34 @@ def make_reflex_network(scenario: Scenario, backbone) -> ReflexGRU:
     return ReflexGRU(latent_dim=backbone.latent_dim, horizon=backbone.horizon,
                      feedback_dim=FEEDBACK_DIM, hidden_dim=reflex.hidden_dim,
                      fast_steps_per_action=int(round(ratio)))
+
+
+def holding_networks(scenario: Scenario, poses: dict, grippers: dict, obs_dim: int,
+                     reflex: bool = True, pose_std: float = 1e-5, force_std: float = 1e-5,
+                     backbone=None, latent_dim: int = 256, widths=(512, 512)):
+    """(backbone, reflex or None): untrained networks whose output statistics command fixed
+    targets — an ``MlpChunkBackbone`` (`latent_dim`, `widths`) whose chunk is `poses[arm]` (9) /
+    `grippers[arm]` whatever it sees (or `backbone`, left as it is), and a reflex whose x_reflex
+    is the same poses and F_ref ≈ 0 (output std `pose_std`, `force_std`): the diagram's wiring
+    and timing without learned behaviour (timing analyses, fault tests)."""
+    from .networks import REFLEX_OUTPUT_DIM, REFLEX_SLICES, MlpChunkBackbone
+
+    if backbone is None:
+        backbone = MlpChunkBackbone(obs_dim=obs_dim, latent_dim=latent_dim, widths=tuple(widths))
+        backbone.set_normalizer(np.zeros(obs_dim), np.ones(obs_dim),
+                                np.concatenate([poses["left"], [grippers["left"]], poses["right"],
+                                                [grippers["right"]]]),
+                                np.full(backbone.action_dim, pose_std))
+    if not reflex:
+        return backbone, None
+    net = make_reflex_network(scenario, backbone)
+    out_mean, out_std = np.zeros(REFLEX_OUTPUT_DIM), np.ones(REFLEX_OUTPUT_DIM)
+    for arm, fields in REFLEX_SLICES.items():
+        out_mean[fields["x_reflex"]] = poses[arm]
+        out_std[fields["x_reflex"]] = pose_std
+        out_std[fields["F_ref"]] = force_std
+    net.set_normalizer(np.zeros(net.feedback_dim), np.ones(net.feedback_dim), out_mean, out_std)
+    return backbone, net
 
 
 def _observation_for(builder, station: BimanualStation, backbone):
@@ -76,11 +107,21 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None)
     impedance (the VICs hold K_base on the chunk's pose targets: gate 0, no GRU, no gates).
 
     Subsystems are named ``station``, ``chunk_policy``, ``gru_reflex``, ``{arm}_gate``,
-    ``{arm}_vic`` (and ``tcp_bias`` with ``scenario.tcp_bias`` enabled: between the policy's
+    ``{arm}_gate_arming`` (holds the gate off at start-up and around grasp changes, and on a safe
+    stop: systems/gate_arming.py), ``{arm}_vic`` (and ``tcp_bias`` with ``scenario.tcp_bias`` enabled: between the policy's
     pose target and that arm's VIC); the diagram exports ``{arm}.gripper_target`` and the
     station outputs EXPORTED_STATION_OUTPUTS (and those of OPTIONAL_STATION_OUTPUTS it has) by
     name. The chunk refresh is ``controllers.policy.execute_steps``, or the backbone's own if
     that is unset.
+
+    Safety and passivity: each VIC runs supervised by ``controllers.safety`` and
+    ``controllers.energy_tank`` (``systems/safety_limits.py``, ``systems/energy_tank.py``): it
+    reads its arm's wrench, and its ``safe_stop`` drives its gate's ``inhibit``; the diagram
+    exports ``{arm}.safety_status``, ``{arm}.tank_energy`` and ``{arm}.torque``. Injected faults
+    (``scenario.faults``, off by default; ``systems/faults.py``) add ``wrench_fault`` (between the
+    station's wrench and the gate, the VIC and the reflex), ``reflex_output_fault`` (between the
+    GRU and that arm's VIC) or an ``OverrunChunkPolicy`` as ``chunk_policy``; their logs are
+    exported as ``faults.wrench``, ``faults.reflex_output`` and ``faults.policy_overrun``.
 
     Before simulating, call ``diagram.GetSubsystemByName("station").initialize_grasps(context)``
     on the root context (see ``BimanualStation``).
@@ -95,14 +136,35 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None)
             f"reflex (feedback_dim={reflex.feedback_dim}, latent_dim={reflex.latent_dim}, "
             f"horizon={reflex.horizon}) does not fit backbone (latent_dim={backbone.latent_dim}, "
             f"horizon={backbone.horizon}) and feedback_dim={FEEDBACK_DIM}")
-    controllers = scenario.controllers
+    controllers, faults = scenario.controllers, scenario.faults
+    execute_steps = controllers.policy.resolved_execute_steps(backbone)
+    if not 1 <= execute_steps <= backbone.horizon:
+        raise ValueError(f"controllers.policy.execute_steps = {execute_steps} must lie in "
+                         f"[1, T_slow]: the backbone's horizon T_slow = {backbone.horizon}")
 
     # 1. The slow policy sees the noisy keypoints and the TCP poses, never force.
-    policy = builder.AddNamedSystem("chunk_policy", ChunkPolicy(
-        backbone, controllers.policy.action_period,
-        controllers.policy.resolved_execute_steps(backbone), controllers.policy.latency,
-        seed=scenario.seed, task=_task_of(scenario, backbone)))
+    policy_args = (backbone, controllers.policy.action_period, execute_steps,
+                   controllers.policy.latency)
+    if faults.policy_overrun.mode != "none":
+        policy = OverrunChunkPolicy(*policy_args, seed=scenario.seed,
+                                    task=_task_of(scenario, backbone), config=faults.policy_overrun)
+    else:
+        policy = ChunkPolicy(*policy_args, seed=scenario.seed, task=_task_of(scenario, backbone))
+    builder.AddNamedSystem("chunk_policy", policy)
     builder.Connect(observation, policy.GetInputPort("observation"))
+    if faults.policy_overrun.mode != "none":
+        builder.ExportOutput(policy.GetOutputPort("overrun_log"), "faults.policy_overrun")
+
+    # Each arm's wrist wrench as its consumers read it: the station's, or a faulty sensor's.
+    wrench = {arm: station.GetOutputPort(f"{arm}.wrench") for arm in ARMS}
+    reflex_wrench = dict(wrench)
+    if faults.wrench.mode != "none":
+        fault = builder.AddNamedSystem("wrench_fault", WrenchFault(
+            faults.wrench, scenario.station.time_step, name="wrench_fault"))
+        builder.Connect(wrench[faults.wrench.arm], fault.GetInputPort("wrench"))
+        wrench[faults.wrench.arm] = fault.GetOutputPort("wrench")
+        reflex_wrench[faults.wrench.arm] = fault.GetOutputPort("wrench_finite")
+        builder.ExportOutput(fault.GetOutputPort("fault_log"), "faults.wrench")
 
     # 2. The fast reflex reads the hooked latent z, the chunk count and the feedback e_t.
     if reflex is not None:
@@ -112,7 +174,9 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None)
         feedback = builder.AddNamedSystem("reflex_feedback",
                                           Multiplexer([size for _, size in FEEDBACK_PORTS]))
         for i, (port, _) in enumerate(FEEDBACK_PORTS):
-            builder.Connect(station.GetOutputPort(port), feedback.get_input_port(i))
+            arm, name = port.split(".")
+            source = reflex_wrench[arm] if name == "wrench" else station.GetOutputPort(port)
+            builder.Connect(source, feedback.get_input_port(i))
         builder.Connect(feedback.get_output_port(), gru.GetInputPort("feedback"))
         pose = builder.AddNamedSystem("reflex_pose", Multiplexer([9, 9]))
         for i, arm in enumerate(ARMS):
@@ -127,8 +191,15 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None)
     for arm in ARMS:
         control_plant, tcp = make_arm_control_plant(arm_base_pose(scenario.station, arm))
         vic = builder.AddNamedSystem(f"{arm}_vic", VariableImpedanceController(
-            control_plant, tcp, controllers.vic, station.initial_positions[arm], name=f"{arm}_vic"))
+            control_plant, tcp, controllers.vic, station.initial_positions[arm], name=f"{arm}_vic",
+            safety=controllers.safety, tank=controllers.energy_tank,
+            period=scenario.station.time_step))
         builder.Connect(station.GetOutputPort(f"{arm}.state"), vic.GetInputPort("state"))
+        if vic.supervised:
+            builder.Connect(wrench[arm], vic.GetInputPort("wrench"))
+            for port in ("safety_status", "tank_energy"):
+                builder.ExportOutput(vic.GetOutputPort(port), f"{arm}.{port}")
+        builder.ExportOutput(vic.GetOutputPort("torque"), f"{arm}.torque")
         pose_target = policy.GetOutputPort(f"{arm}.pose_target")
         if scenario.tcp_bias.enabled and scenario.tcp_bias.arm == arm:
             bias = builder.AddSystem(TcpBias(scenario.tcp_bias.sample(scenario.seed),
@@ -141,10 +212,26 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None)
         if reflex is not None:
             gate = builder.AddNamedSystem(f"{arm}_gate", ContactGate(controllers.gate,
                                                                      name=f"{arm}_gate"))
-            builder.Connect(station.GetOutputPort(f"{arm}.wrench"), gate.GetInputPort("wrench"))
+            builder.Connect(wrench[arm], gate.GetInputPort("wrench"))
             builder.Connect(gate.GetOutputPort("gate"), vic.GetInputPort("gate"))
-            for port in ("x_reflex", "F_ref", "Phi_K"):
-                builder.Connect(gru.GetOutputPort(f"{arm}.{port}"), vic.GetInputPort(port))
+            arming = builder.AddNamedSystem(f"{arm}_gate_arming", GateArming(
+                controllers.gate, name=f"{arm}_gate_arming"))
+            builder.Connect(policy.GetOutputPort(f"{arm}.gripper_target"),
+                            arming.GetInputPort("gripper_target"))
+            if vic.supervised:
+                builder.Connect(vic.GetOutputPort("safe_stop"), arming.GetInputPort("safe_stop"))
+            builder.Connect(arming.GetOutputPort("inhibit"), gate.GetInputPort("inhibit"))
+            reflex_out = {port: gru.GetOutputPort(f"{arm}.{port}")
+                          for port in ("x_reflex", "F_ref", "Phi_K")}
+            if faults.reflex_output.mode != "none" and faults.reflex_output.arm == arm:
+                fault = builder.AddNamedSystem("reflex_output_fault", ReflexOutputFault(
+                    faults.reflex_output, scenario.station.time_step, name="reflex_output_fault"))
+                for port, source in reflex_out.items():
+                    builder.Connect(source, fault.GetInputPort(port))
+                reflex_out = {port: fault.GetOutputPort(port) for port in reflex_out}
+                builder.ExportOutput(fault.GetOutputPort("fault_log"), "faults.reflex_output")
+            for port, source in reflex_out.items():
+                builder.Connect(source, vic.GetInputPort(port))
         else:
             for port, source in no_reflex.items():
                 builder.Connect(source.get_output_port(), vic.GetInputPort(port))

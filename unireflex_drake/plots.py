@@ -45,3 +45,45 @@ def plot_demonstration_forces(demo: Demonstration, path) -> None:
     fig.savefig(buffer, format=str(path).rsplit(".", 1)[-1], dpi=120)
     plt.close(fig)
     atomic_write_bytes(path, buffer.getvalue())
+
+
+def plot_force_tracking(logs, arm: str = "right", title: str = "", path=None):
+    """Force tracking, one column per rollout log (``notebook_helpers.record_signals`` with
+    ``{arm}.wrench``, and for UniReflex ``gru_reflex/{arm}.F_ref`` and ``{arm}_vic/gate``): rows
+    Fx, Fy, Fz of the force the arm exerts (−wrench) and the reflex's reference F_ref where g > 0,
+    and the gate. Each title carries F-err (paper Eq. 8) over g > 0.5. Returns the figure (saved
+    atomically to `path` if given)."""
+    import numpy as np
+
+    from .force_metrics import exerted_force, force_error
+
+    fig, axes = plt.subplots(4, len(logs), figsize=(5.5 * len(logs), 8), sharex=True, sharey="row",
+                             squeeze=False)
+    for col, (name, log) in enumerate(logs.items()):
+        t, measured = log["time"], exerted_force(log[f"{arm}.wrench"])
+        reference, gate = log.get(f"gru_reflex/{arm}.F_ref"), log.get(f"{arm}_vic/gate")
+        g = np.zeros(len(t)) if gate is None else gate[:, 0]
+        engaged = g > 0.5
+        header = name
+        if reference is not None and engaged.any():
+            header += f": F-err {force_error(measured, reference, engaged):.2f} over g > 0.5"
+        for i, axis in enumerate("xyz"):
+            ax = axes[i, col]
+            ax.plot(t, measured[:, i], color="tab:blue", lw=1.1, label="measured (exerted)")
+            if reference is not None:
+                ax.plot(t, np.where(g > 0, reference[:, i], np.nan), color="tab:red", lw=1.1, ls="--",
+                        label="reference F_ref (g > 0)")
+            ax.set_ylabel(f"F{axis} [N]")
+            ax.grid(alpha=0.3)
+        axes[3, col].plot(t, g, color="k", lw=1.2)
+        axes[3, col].set(ylabel="gate g", xlabel="time [s]", ylim=(-0.05, 1.05))
+        axes[0, col].set_title(header, fontsize=10)
+        axes[0, col].legend(fontsize=8, loc="upper left")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    if path is not None:
+        buffer = io.BytesIO()
+        fig.savefig(buffer, format=str(path).rsplit(".", 1)[-1], dpi=120)
+        atomic_write_bytes(path, buffer.getvalue())
+    return fig

@@ -11,6 +11,9 @@ import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import typing
+
+import yaml
 from pydrake.common.yaml import yaml_load, yaml_load_typed
 
 from .controllers_config import ControllersConfig
@@ -18,6 +21,7 @@ from .station.bimanual_station import StationConfig
 from .tasks import (TASKS, FlipChipBoxConfig, PeelNoteConfig, PlugChargerConfig, TaskLayout, WipeCurveConfig,
                     WipeInclineConfig)
 from .tasks import make_task_layout as _make_task_layout
+from .systems.faults import FaultConfig
 from .systems.tcp_bias import TcpBiasConfig
 from .teleop.config import TeleopConfig
 
@@ -49,6 +53,9 @@ class Scenario:
     # Table 3's pre-contact TCP bias on a policy rollout's pose target (any task; off by
     # default). The disturbances are per task: `<task>.disturbance`.
     tcp_bias: TcpBiasConfig = field(default_factory=TcpBiasConfig)
+    # Injected faults (sensor, slow policy, reflex, simulator; all off by default) and the
+    # rollout's blow-up detection: systems/faults.py.
+    faults: FaultConfig = field(default_factory=FaultConfig)
 
     def validate(self):
         """Re-checks every field (YAML loading sets fields after construction)."""
@@ -78,15 +85,52 @@ def load_scenario(name: str = "wipe_incline_demo", filename: str | Path | None =
                            for k in yaml_load(filename=str(p)) or {})
             raise KeyError(f"no scenario named {name!r}; the package defines {known}")
         filename = candidates[0]
+    where = f"scenario {name!r} ({filename}{', override ' + repr(override) if override else ''})"
     try:
         scenario = yaml_load_typed(schema=Scenario, filename=str(filename), child_name=name,
                                    defaults=Scenario())
         if override:
             scenario = yaml_load_typed(schema=Scenario, data=override, defaults=scenario)
     except RuntimeError as error:  # pydrake's message names the key and the expected type
-        raise ValueError(f"scenario {name!r} ({filename}"
-                         f"{', override ' + repr(override) if override else ''}): {error}") from None
+        raise ValueError(f"{where}: {error}") from None
+    except yaml.YAMLError as error:
+        raise ValueError(f"{where}: not valid YAML: {' '.join(str(error).split())}") from None
+    except (ValueError, TypeError) as error:  # a value of the wrong type: find its key
+        data = yaml.safe_load(override) if override else {}
+        bad = _mistyped(Scenario, data) or _mistyped(
+            Scenario, (yaml.safe_load(Path(filename).read_text()) or {}).get(name))
+        raise ValueError(f"{where}: {bad or error}") from None
     return scenario.validate()
+
+
+_SCALARS = {int: (int,), float: (int, float), str: (str,), bool: (bool,)}
+
+
+def _mistyped(schema, data, prefix: str = "") -> str | None:
+    """'key = value; expected T' for the first value in `data` that does not fit `schema`."""
+    if not isinstance(data, dict) or not dataclasses.is_dataclass(schema):
+        return None
+    hints = typing.get_type_hints(schema)
+    for key, value in data.items():
+        hint = hints.get(key)
+        if hint is None:
+            continue
+        if dataclasses.is_dataclass(hint):
+            found = _mistyped(hint, value, f"{prefix}{key}.")
+            if found:
+                return found
+            continue
+        base = typing.get_origin(hint) or hint
+        args = [a for a in typing.get_args(hint) if a is not type(None)]
+        if base is typing.Union and args:  # Optional[T]
+            base = args[0]
+        ok = _SCALARS.get(base)
+        if ok is not None and value is not None and (
+                not isinstance(value, ok) or (base is not bool and isinstance(value, bool))):
+            return f"{prefix}{key} = {value!r}; expected {base.__name__}"
+        if base is list and not isinstance(value, list):
+            return f"{prefix}{key} = {value!r}; expected a list"
+    return None
 
 
 def make_task_layout(scenario: Scenario) -> TaskLayout:

@@ -24,16 +24,16 @@ timeline shows the gate's switch and the budget covers both phases.
 
 from __future__ import annotations
 
+import copy
+
 import math
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from ..diagram import FEEDBACK_PORTS, MakeUniReflexDiagram, make_reflex_network
+from ..diagram import FEEDBACK_PORTS, MakeUniReflexDiagram, holding_networks
 from ..io import atomic_write_bytes, atomic_write_json
-from ..networks import MlpChunkBackbone
-from ..networks.reflex_gru import REFLEX_OUTPUT_DIM, REFLEX_SLICES
 from ..pose import pose_from_transform
 from ..scenario import Scenario, load_scenario
 from ..station.bimanual_station import ARMS, MakeBimanualStation
@@ -55,29 +55,18 @@ def make_timing_diagram(scenario: Scenario, reflex: bool = True, backbone=None):
     """(diagram, declarations, backbone): the UniReflex diagram (``reflex=False``: the frozen
     policy alone), built under ``capture_event_declarations``, with an untrained ReflexGRU and
     an untrained ``MlpChunkBackbone`` — or `backbone`, left as it is — whose outputs hold the
-    start pose."""
+    start pose. The gates are armed from t = 0 (``controllers.gate.arm_after = 0``: holding a gate
+    off at start-up is a condition of an episode, not a rate, and the record is short)."""
+    scenario = copy.deepcopy(scenario)
+    scenario.controllers.gate.arm_after = 0.0
     station = MakeBimanualStation(scenario)  # for the observation size and the start poses
     layout = station.layout
     torch.manual_seed(scenario.seed)
     poses = {arm: pose_from_transform(layout.initial_tcp_poses[arm]) for arm in ARMS}
-    if backbone is None:
-        backbone = MlpChunkBackbone(obs_dim=station.observation_size)
-        grip = {arm: float(any(g.arm == arm and g.active_at_start for g in layout.grasps))
-                for arm in ARMS}
-        backbone.set_normalizer(np.zeros(backbone.obs_dim), np.ones(backbone.obs_dim),
-                                np.concatenate([poses["left"], [grip["left"]], poses["right"],
-                                                [grip["right"]]]),
-                                np.full(backbone.action_dim, 1e-4))
-    network = None
-    if reflex:
-        network = make_reflex_network(scenario, backbone)
-        mean, std = np.zeros(REFLEX_OUTPUT_DIM), np.ones(REFLEX_OUTPUT_DIM)
-        for arm in ARMS:
-            mean[REFLEX_SLICES[arm]["x_reflex"]] = poses[arm]
-            std[REFLEX_SLICES[arm]["x_reflex"]] = 1e-4
-            std[REFLEX_SLICES[arm]["F_ref"]] = 1e-3
-        network.set_normalizer(np.zeros(network.feedback_dim), np.ones(network.feedback_dim),
-                               mean, std)
+    grip = {arm: float(any(g.arm == arm and g.active_at_start for g in layout.grasps))
+            for arm in ARMS}
+    backbone, network = holding_networks(scenario, poses, grip, station.observation_size, reflex,
+                                         pose_std=1e-4, force_std=1e-3, backbone=backbone)
     with capture_event_declarations() as declarations:
         diagram = MakeUniReflexDiagram(scenario, backbone, network)
     return diagram, declarations, backbone

@@ -49,16 +49,7 @@ def save_checkpoint(backbone: GenerativeBackbone, path: str | Path, half: bool =
     path = Path(path)
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
-    buffers = {name for name, _ in backbone.named_buffers()}
-    tensors = {}
-    for name, value in backbone.state_dict().items():
-        value = value.detach().to("cpu").contiguous()
-        if half and name not in buffers and value.is_floating_point():
-            finite = torch.isfinite(value).all()
-            value = value.to(torch.float16)
-            if finite and not torch.isfinite(value).all():
-                raise CheckpointError(f"tensor {name!r} overflows float16; save with half=False")
-        tensors[name] = value.clone()
+    tensors = half_state_dict(backbone, half)
     meta = {"format_version": FORMAT_VERSION, "kind": backbone.kind,
             "config": backbone.config.to_dict(),
             "parameter_dtype": "float16" if half else "float32",
@@ -68,36 +59,58 @@ def save_checkpoint(backbone: GenerativeBackbone, path: str | Path, half: bool =
     return atomic_write_bytes(path, data)
 
 
-def read_checkpoint(path: str | Path) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
-    """(metadata, tensors) of a checkpoint file, without building a model."""
+def read_safetensors(path: str | Path, key: str, version: int,
+                     what: str) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
+    """(metadata[`key`] as JSON, tensors) of a safetensors file written with format `version`;
+    `what` names the expected content in errors (e.g. "unireflex backbone checkpoint")."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint at {path}")
     try:
         with safetensors.safe_open(str(path), framework="pt") as f:
-            raw = (f.metadata() or {}).get(FORMAT_KEY)
+            raw = (f.metadata() or {}).get(key)
             tensors = {name: f.get_tensor(name) for name in f.keys()}
     except safetensors.SafetensorError as error:
         raise CheckpointError(f"{path} is not a readable safetensors file: {error}") from None
     if raw is None:
-        raise CheckpointError(f"{path} is a safetensors file but not a unireflex backbone checkpoint "
-                              f"(no {FORMAT_KEY!r} metadata)")
+        raise CheckpointError(f"{path} is a safetensors file but not a {what} (no {key!r} metadata)")
     meta = json.loads(raw)
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise CheckpointError(f"{path} has checkpoint format version {meta.get('format_version')!r}; "
-                              f"this code reads version {FORMAT_VERSION}")
+    if meta.get("format_version") != version:
+        raise CheckpointError(f"{path} has {what} format version {meta.get('format_version')!r}; "
+                              f"this code reads version {version}")
     return meta, tensors
 
 
-def _load_tensors(backbone: GenerativeBackbone, tensors: Mapping[str, torch.Tensor], path: Path) -> None:
-    """Copy `tensors` into `backbone` after checking names and shapes (error lists every difference)."""
-    own = backbone.state_dict()
+def read_checkpoint(path: str | Path) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
+    """(metadata, tensors) of a backbone checkpoint file, without building a model."""
+    return read_safetensors(path, FORMAT_KEY, FORMAT_VERSION, "unireflex backbone checkpoint")
+
+
+def half_state_dict(module: torch.nn.Module, half: bool) -> dict[str, torch.Tensor]:
+    """CPU copies of `module`'s state dict; with `half`, floating parameters in float16 (buffers,
+    e.g. normalisers, keep their dtype). Raises CheckpointError where float16 overflows."""
+    buffers = {name for name, _ in module.named_buffers()}
+    tensors = {}
+    for name, value in module.state_dict().items():
+        value = value.detach().to("cpu").contiguous()
+        if half and name not in buffers and value.is_floating_point():
+            finite = torch.isfinite(value).all()
+            value = value.to(torch.float16)
+            if finite and not torch.isfinite(value).all():
+                raise CheckpointError(f"tensor {name!r} overflows float16; save with half=False")
+        tensors[name] = value.clone()
+    return tensors
+
+
+def load_tensors(module: torch.nn.Module, tensors: Mapping[str, torch.Tensor], path: Path) -> None:
+    """Copy `tensors` into `module` after checking names and shapes (error lists every difference)."""
+    own = module.state_dict()
     missing = sorted(set(own) - set(tensors))
     unexpected = sorted(set(tensors) - set(own))
     shapes = sorted(f"{n}: checkpoint {tuple(tensors[n].shape)} vs model {tuple(own[n].shape)}"
                     for n in set(own) & set(tensors) if tensors[n].shape != own[n].shape)
     if missing or unexpected or shapes:
-        raise CheckpointError(f"{path} does not fit the {type(backbone).__name__}: missing tensors "
+        raise CheckpointError(f"{path} does not fit the {type(module).__name__}: missing tensors "
                               f"{missing}, unexpected tensors {unexpected}, shape differences {shapes}")
     with torch.no_grad():
         for name, value in own.items():
@@ -130,7 +143,7 @@ def load_checkpoint(path: str | Path, kind: str | None = None,
         raise CheckpointError(f"{path} ({_describe(found_kind, config)}) differs from what was "
                               f"expected: " + "; ".join(differ))
     backbone = backbone_class(found_kind)(cfg, default_task=default_task)
-    _load_tensors(backbone, tensors, path)
+    load_tensors(backbone, tensors, path)
     return backbone.eval()
 
 
@@ -150,7 +163,7 @@ def load_into(backbone: GenerativeBackbone, path: str | Path) -> GenerativeBackb
             f"({_describe(backbone.kind, mine)}): " + "; ".join(
                 f"{k}: checkpoint {theirs.get(k, 'absent')!r} vs model {mine.get(k, 'absent')!r}"
                 for k in differ))
-    _load_tensors(backbone, tensors, path)
+    load_tensors(backbone, tensors, path)
     return backbone
 
 

@@ -8,9 +8,16 @@
 
 Feedback e_t and pose_0 are normalised inside with buffers (identity by default); the regression
 outputs (x_reflex, F_ref) are unnormalised with ``out_mean``/``out_std``; Φ_K is a sigmoid in [0, 1].
+With ``pose_feedback_columns`` (the 18 feedback entries holding both arms' measured TCP pose),
+x_reflex is a residual on the measured pose: x_reflex = pose(e_t) + Δ, the decoder giving Δ
+(normalised by ``out_mean``/``out_std``, which then hold Δ's statistics): a pose correction near
+where the arm is, as the paper's "single-step corrections", instead of an absolute pose the GRU
+would have to reproduce from its inputs.
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 from torch import Tensor, nn
@@ -43,28 +50,47 @@ class ReflexGRU(nn.Module):
 
     latent_dim H and horizon T_slow: the backbone's z (B, T, H); feedback_dim F: e_t (B, F);
     pose_dim P: both arms' TCP pose at chunk start (B, P), used only for h_0;
-    fast_steps_per_action: fast steps per chunk action (10 = 100 Hz reflex / 10 Hz actions);
-    max_fast_steps: rows of the step embedding (indices beyond it use the last row).
+    fast_steps_per_action: fast steps per chunk action (10 = 100 Hz reflex / 10 Hz actions; a
+    fraction such as 2.5 for a 25 Hz reflex is allowed: the alignment interpolates z);
+    max_fast_steps: rows of the step embedding (indices beyond it use the last row);
+    pose_feedback_columns: None, or 18 feedback indices (left pose 9, right pose 9) that make
+    x_reflex a residual on the measured pose (module docstring).
     """
 
     def __init__(self, latent_dim: int, horizon: int, feedback_dim: int, pose_dim: int = 18,
-                 hidden_dim: int = 256, fast_steps_per_action: int = 10,
+                 hidden_dim: int = 256, fast_steps_per_action: float = 10,
                  max_fast_steps: int | None = None, slow_embed_dim: int = 128,
-                 ext_embed_dim: int = 64, step_embed_dim: int = 32, decoder_dim: int = 256):
+                 ext_embed_dim: int = 64, step_embed_dim: int = 32, decoder_dim: int = 256,
+                 pose_feedback_columns: list[int] | None = None):
         super().__init__()
+        if not (math.isfinite(fast_steps_per_action) and fast_steps_per_action >= 1):
+            raise ValueError(f"fast_steps_per_action must be finite and >= 1, got {fast_steps_per_action}")
         if max_fast_steps is None:
-            max_fast_steps = horizon * fast_steps_per_action
+            max_fast_steps = math.ceil(horizon * fast_steps_per_action)
         dims = dict(latent_dim=latent_dim, horizon=horizon, feedback_dim=feedback_dim,
-                    pose_dim=pose_dim, hidden_dim=hidden_dim,
-                    fast_steps_per_action=fast_steps_per_action, max_fast_steps=max_fast_steps,
+                    pose_dim=pose_dim, hidden_dim=hidden_dim, max_fast_steps=max_fast_steps,
                     slow_embed_dim=slow_embed_dim, ext_embed_dim=ext_embed_dim,
                     step_embed_dim=step_embed_dim, decoder_dim=decoder_dim)
         for name, v in dims.items():
             if int(v) < 1:
                 raise ValueError(f"{name} must be >= 1, got {v}")
+        # the constructor's arguments (what a checkpoint stores)
+        self.dims = {**{name: int(v) for name, v in dims.items()},
+                     "fast_steps_per_action": float(fast_steps_per_action)}
+        pose_map = torch.zeros(feedback_dim, REFLEX_OUTPUT_DIM)  # feedback -> x_reflex's base
+        if pose_feedback_columns is not None:
+            cols = [int(c) for c in pose_feedback_columns]
+            if len(cols) != 18 or not all(0 <= c < feedback_dim for c in cols):
+                raise ValueError(f"pose_feedback_columns must be 18 indices in [0, {feedback_dim}), "
+                                 f"got {pose_feedback_columns}")
+            out_cols = [*range(LEFT_X_REFLEX.start, LEFT_X_REFLEX.stop),
+                        *range(RIGHT_X_REFLEX.start, RIGHT_X_REFLEX.stop)]
+            pose_map[cols, out_cols] = 1.0
+            self.dims["pose_feedback_columns"] = cols
+        self.residual_pose = pose_feedback_columns is not None
         self.latent_dim, self.horizon, self.feedback_dim = int(latent_dim), int(horizon), int(feedback_dim)
         self.pose_dim, self.hidden_dim = int(pose_dim), int(hidden_dim)
-        self.fast_steps_per_action, self.max_fast_steps = int(fast_steps_per_action), int(max_fast_steps)
+        self.fast_steps_per_action, self.max_fast_steps = float(fast_steps_per_action), int(max_fast_steps)
         u_dim = slow_embed_dim + ext_embed_dim + step_embed_dim
         # One layer each: u only ever enters linear maps (GRU W_ih, decoder layer 1), so a second
         # linear layer here would be redundant, and each layer costs ~15 µs on the 100 Hz path.
@@ -86,6 +112,7 @@ class ReflexGRU(nn.Module):
         phi[LEFT_PHI_K] = phi[RIGHT_PHI_K] = True
         self.register_buffer("phi_mask", phi, persistent=False)
         self.register_buffer("slow_positions", torch.arange(float(horizon)), persistent=False)
+        self.register_buffer("pose_map", pose_map, persistent=False)
 
     def set_normalizer(self, feedback_mean, feedback_std, out_mean, out_std,
                        pose_mean=None, pose_std=None) -> None:
@@ -135,10 +162,12 @@ class ReflexGRU(nn.Module):
         emb = self.emb(steps.clamp(0, self.max_fast_steps - 1))  # (B, N, E)
         return torch.cat([self.f_slow(self._align(z, steps)), self.f_ext(e), emb], dim=-1)
 
-    def _decode(self, h: Tensor, u: Tensor) -> Tensor:
-        """h (..., hidden), u (..., U) -> (..., 30) in physical units, Φ_K in [0, 1]."""
+    def _decode(self, h: Tensor, u: Tensor, feedback: Tensor) -> Tensor:
+        """h (..., hidden), u (..., U), raw feedback (..., F) -> (..., 30) in physical units,
+        Φ_K in [0, 1] (x_reflex on top of the measured pose when residual)."""
         raw = self.decoder(torch.cat([h, u], dim=-1))
-        return torch.where(self.phi_mask, torch.sigmoid(raw), raw * self.out_std + self.out_mean)
+        out = torch.where(self.phi_mask, torch.sigmoid(raw), raw * self.out_std + self.out_mean)
+        return out + feedback @ self.pose_map if self.residual_pose else out
 
     def initial_hidden(self, z: Tensor, pose0: Tensor) -> Tensor:
         """z (B, T, H), pose0 (B, P) (both arms' TCP pose at chunk start) -> h_0 (B, hidden)."""
@@ -160,7 +189,7 @@ class ReflexGRU(nn.Module):
         _check_shape("h_prev", h_prev, (B, self.hidden_dim))
         u = self._inputs(z, feedback.unsqueeze(1), step_index.unsqueeze(1)).squeeze(1)  # (B, U)
         h = self.cell(u, h_prev)  # (B, hidden)
-        return self._decode(h, u), h
+        return self._decode(h, u, feedback), h
 
     def forward_sequence(self, z: Tensor, pose0: Tensor, feedback: Tensor) -> Tensor:
         """Teacher-forced roll-out over N fast steps from a fresh chunk (steps 0..N-1):
@@ -176,6 +205,6 @@ class ReflexGRU(nn.Module):
         for n in range(N):  # the hidden state is carried, never re-run over a window
             h = self.cell(u[:, n], h)
             hs.append(h)
-        return self._decode(torch.stack(hs, dim=1), u)  # (B, N, 30)
+        return self._decode(torch.stack(hs, dim=1), u, feedback)  # (B, N, 30)
 
     forward = forward_sequence

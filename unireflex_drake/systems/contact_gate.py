@@ -29,7 +29,10 @@ FILTERED_FORCE = 0  # y: low-pass filtered detection signal [N]
 IN_CONTACT = 1  # c: debounced contact flag, exactly 0.0 or 1.0
 DEBOUNCE_TIMER = 2  # n·period: how long the pending flip's candidate condition has held [s]
 RAMP_PHASE = 3  # s ∈ [0, 1]: ramp phase, g = smoothstep(s)
-STATE_SIZE = 4
+NONFINITE_COUNT = 4  # updates that read a non-finite wrench (``on_nonfinite_wrench: hold``)
+FIRST_NONFINITE_TIME = 5  # time of the first of them [s]; −1 if none
+STATE_SIZE = 6
+NONFINITE_MODES = ("raise", "hold")
 
 WRENCH_SIZE = 6  # Drake spatial-force order [τ(3); f(3)]
 FORCE = slice(3, 6)
@@ -62,12 +65,25 @@ class ContactGateParams:
     ramp_time: float = 0.2
     # Time constant of the first-order low-pass on the detection signal [s]; 0 = no filter.
     filter_time_constant: float = 0.005
+    # A non-finite wrench: "raise" (RuntimeError naming the port, value and time) or "hold"
+    # (keep the state, count it: a dead sensor must not stop a parallel evaluation).
+    on_nonfinite_wrench: str = "raise"
+    # Arming (systems/gate_arming.py, wired by the diagram): the gate is held off for the first
+    # `arm_after` s (start-up transients: the arm accelerating to its first chunk, held objects
+    # settling in their grasps) and for `grasp_settle` s after each change of the arm's gripper
+    # command (the grasp closing on, or letting go of, its tool) — wrist readings there are the
+    # arm's own inertia and the grasp, never a task contact [s].
+    arm_after: float = 1.0
+    grasp_settle: float = 0.3
 
     def __post_init__(self):
         for name in ("period", "force_on", "force_off", "debounce_on", "debounce_off", "ramp_time",
-                     "filter_time_constant"):
+                     "filter_time_constant", "arm_after", "grasp_settle"):
             setattr(self, name, _as_finite_float(name, getattr(self, name)))
         self.axis_weights = list(_as_weights(self.axis_weights))
+        if self.on_nonfinite_wrench not in NONFINITE_MODES:
+            raise ValueError(f"ContactGateParams.on_nonfinite_wrench={self.on_nonfinite_wrench!r}"
+                             f" must be one of {NONFINITE_MODES}")
         if not self.period > 0.0:
             raise ValueError(f"ContactGateParams.period={self.period!r} must be > 0 s")
         if not self.force_on > 0.0:
@@ -76,7 +92,7 @@ class ContactGateParams:
             raise ValueError(
                 f"ContactGateParams.force_off={self.force_off!r} must lie in (0, force_on) ="
                 f" (0, {self.force_on!r}) N so that the hysteresis band is non-empty")
-        for name in ("debounce_on", "debounce_off", "filter_time_constant"):
+        for name in ("debounce_on", "debounce_off", "filter_time_constant", "arm_after", "grasp_settle"):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"ContactGateParams.{name}={getattr(self, name)!r} must be >= 0 s")
         if not self.ramp_time >= self.period:
@@ -121,6 +137,7 @@ class ContactGate(LeafSystem):
         name: contact_gate
         input_ports:
         - wrench
+        - inhibit (optional)
         output_ports:
         - gate
         - in_contact
@@ -128,6 +145,8 @@ class ContactGate(LeafSystem):
 
     - ``wrench`` (6): wrist wrench in the world frame, Drake spatial-force order [τ(3); f(3)], tool
       gravity already removed. Only the force part is used.
+    - ``inhibit`` (1, optional): above 0.5 the contact flag is forced off (no debounce) and s
+      ramps to 0 at the usual bounded slope — the safe stop's "gate to 0". Unconnected: 0.
     - ``gate`` (1): g ∈ [0, 1]; 0 = Phase I (pose tracking), 1 = Phase II (force regulation).
     - ``in_contact`` (1): debounced contact flag, 0.0 or 1.0.
     - ``filtered_force`` (1): the low-pass filtered detection signal y [N].
@@ -140,7 +159,14 @@ class ContactGate(LeafSystem):
     declared contact ``debounce_on`` (+ the filter's crossing time) later, and g reaches 1 a further
     ``ramp_time − period`` after that (s already moves in the update that declares contact).
 
-    A non-finite wrench raises RuntimeError naming the port, the values and the time.
+    A non-finite wrench raises RuntimeError naming the port, the values and the time, or with
+    ``on_nonfinite_wrench: hold`` leaves the state as it was (the inhibit ramp still runs) and
+    counts the sample (state entries NONFINITE_COUNT and FIRST_NONFINITE_TIME).
+
+    The station's ``wrench`` reads +m_hand·g (≈ 7.16 N up) until the plant's first step (its
+    sampled reaction forces are zero before that). The gate never sees it in a diagram: the
+    plant steps in an unrestricted update, before the discrete updates of the same tick, so
+    the gate's first update at t = 0 already reads the first step's wrench (tested).
     """
 
     def __init__(self, params: ContactGateParams | None = None, *, name: str = "contact_gate"):
@@ -157,7 +183,10 @@ class ContactGate(LeafSystem):
         self.set_name(name)
 
         self._wrench = self.DeclareVectorInputPort("wrench", WRENCH_SIZE)
-        self._state_index = self.DeclareDiscreteState(STATE_SIZE)  # all zeros: free, g = 0
+        self._inhibit = self.DeclareVectorInputPort("inhibit", 1)
+        initial = np.zeros(STATE_SIZE)  # free, g = 0
+        initial[FIRST_NONFINITE_TIME] = -1.0
+        self._state_index = self.DeclareDiscreteState(initial)
         self.DeclarePeriodicDiscreteUpdateEvent(p.period, 0.0, self._update)
         state_ticket = {self.discrete_state_ticket(self._state_index)}
         self.DeclareVectorOutputPort("gate", 1, self._calc_gate, prerequisites_of_calc=state_ticket)
@@ -176,26 +205,37 @@ class ContactGate(LeafSystem):
         # right after a plant step, where it costs ~14 µs instead of ~42 µs with numpy scalars
         # and np.linalg.norm (~6 vs ~12 µs hot; the wrench's own calc not included).
         p = self._params
-        y, c, timer, s = context.get_discrete_state(self._state_index).value().tolist()
+        y, c, timer, s, bad, first_bad = context.get_discrete_state(
+            self._state_index).value().tolist()
+        inhibit = self._inhibit.HasValue(context) and self._inhibit.Eval(context)[0] > 0.5
 
         wrench = self._wrench.Eval(context)
-        if not np.isfinite(wrench).all():
-            return self._on_nonfinite_wrench(context, wrench, discrete_state)
-
-        # Low-pass the weighted force magnitude.
-        (wx, wy, wz), (fx, fy, fz) = self._weights, wrench[FORCE].tolist()
-        r = math.hypot(wx * fx, wy * fy, wz * fz)
-        y = y + self._alpha * (r - y)
-
-        # Hysteresis + debounce. timer = n·period for n consecutive updates meeting the candidate
-        # condition; flip once those n updates span debounce: (n − 1)·period ≥ debounce.
-        if c == 0.0:
-            candidate, debounce = y > p.force_on, p.debounce_on
+        nonfinite = not np.isfinite(wrench).all()
+        if nonfinite:
+            self._on_nonfinite_wrench(context, wrench)  # raises unless "hold"
+            bad, first_bad = bad + 1.0, first_bad if bad > 0.0 else context.get_time()
         else:
-            candidate, debounce = y < p.force_off, p.debounce_off
-        timer = timer + p.period if candidate else 0.0
-        if candidate and timer - p.period >= debounce - 1e-9 * p.period:
-            c, timer = 1.0 - c, 0.0
+            # Low-pass the weighted force magnitude.
+            (wx, wy, wz), (fx, fy, fz) = self._weights, wrench[FORCE].tolist()
+            r = math.hypot(wx * fx, wy * fy, wz * fz)
+            y = y + self._alpha * (r - y)
+
+            # Hysteresis + debounce. timer = n·period for n consecutive updates meeting the
+            # candidate condition; flip once those n updates span debounce: (n − 1)·period ≥
+            # debounce.
+            if c == 0.0:
+                candidate, debounce = y > p.force_on, p.debounce_on
+            else:
+                candidate, debounce = y < p.force_off, p.debounce_off
+            timer = timer + p.period if candidate else 0.0
+            if candidate and timer - p.period >= debounce - 1e-9 * p.period:
+                c, timer = 1.0 - c, 0.0
+        if inhibit:
+            c, timer = 0.0, 0.0
+        elif nonfinite:  # hold
+            discrete_state.get_mutable_vector(self._state_index).SetFromVector(
+                [y, c, timer, s, bad, first_bad])
+            return
 
         # Ramp s toward the (new) flag; snap when within one step so s hits 0/1 exactly.
         delta = c - s
@@ -204,12 +244,12 @@ class ContactGate(LeafSystem):
         else:
             s = s + math.copysign(self._ramp_step, delta)
 
-        discrete_state.get_mutable_vector(self._state_index).SetFromVector([y, c, timer, s])
+        discrete_state.get_mutable_vector(self._state_index).SetFromVector(
+            [y, c, timer, s, bad, first_bad])
 
-    def _on_nonfinite_wrench(self, context: Context, wrench: np.ndarray,
-                             discrete_state: DiscreteValues) -> None:
-        # Fault-mode hook: a documented "hold" (keep the state, flag the fault) will go here; until
-        # then a non-finite measurement stops the simulation.
+    def _on_nonfinite_wrench(self, context: Context, wrench: np.ndarray) -> None:
+        if self._params.on_nonfinite_wrench == "hold":
+            return
         raise RuntimeError(
             f"{self.get_name()}: input port 'wrench' has non-finite values {wrench.tolist()}"
             f" at t={context.get_time():.6f} s")

@@ -39,6 +39,7 @@ from unireflex_drake.networks.checkpoint import save_checkpoint
 from unireflex_drake.networks.conditioning import TASK_NAMES, pad_observation, task_index
 from unireflex_drake.networks.registry import make_backbone
 from unireflex_drake.training.ema import EMA
+from unireflex_drake.training.seeds import derive_seed
 
 STAGE1_FIELDS = ("time", "keypoints", "x_slave", "x_master", "gripper")
 STATE_FORMAT, STATE_VERSION = "unireflex_stage1_state", 1
@@ -201,10 +202,6 @@ class Stage1Result:
     wall_s: float = 0.0
 
 
-def _seed(*parts: int) -> int:
-    return int(np.random.SeedSequence(list(parts)).generate_state(1, dtype=np.uint64)[0] >> 1)
-
-
 def _save_state(path: Path, step: int, fingerprint: dict, model, ema: EMA, optimizer, losses) -> None:
     buffer = io.BytesIO()
     torch.save({"format": STATE_FORMAT, "version": STATE_VERSION, "step": step,
@@ -281,7 +278,7 @@ def train_stage1(config: Stage1Config, data: MultiTaskWindows | None = None, pro
     losses = []  # this run's
     for step in range(start, config.steps):
         ids = np.random.default_rng([config.seed, step]).integers(0, len(data), config.batch_size)
-        generator = torch.Generator().manual_seed(_seed(config.seed, step, 1))
+        generator = torch.Generator().manual_seed(derive_seed(config.seed, step, 1))
         loss = model.loss(data.batch(ids), generator)
         if not torch.isfinite(loss):
             raise RuntimeError(f"stage I {config.kind}: loss is {loss.item()} at step {step}")

@@ -1,0 +1,89 @@
+"""Rate sweep (issue: multirate timing, paper Q4): T_rec and F-err against the reflex rate and L.
+
+    python benchmarks/rate_sweep.py [--task wipe_curve] [--rates 25 50 100 200 500]
+        [--latencies 0.05 0.1 0.3] [--trials 6] [--episodes 40] [--epochs 20] [--workers 2]
+        [--out out/rate_sweep]
+
+A straight recipe (analysis/rate_sweep.py has the definitions):
+
+1. demonstrations of `task` logged at a rate every reflex period is a whole number of samples of
+   (``teleop.log_period`` = 1 / lcm of the rates: 1 kHz for 25…500 Hz) in ``OUT/demos.zarr``
+   (resumable; seeds 0…episodes−1);
+2. one reflex per rate, Stage II on those demonstrations over the shipped frozen DP backbone
+   (``OUT/reflex_{rate}hz.safetensors``; kept if there);
+3. the trials — every rate at L = 0.1 s, every latency at 100 Hz and without a reflex — on
+   held-out seeds from 2000 with the task's disturbance on, on a process pool;
+4. ``OUT/rate_sweep.{json,md,png}``.
+"""
+
+import argparse
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from tqdm import tqdm
+
+from unireflex_drake.analysis.rate_sweep import markdown_table, run_trial, summarize, sweep_trials, write_report
+from unireflex_drake.checkpoints import checkpoint_path
+
+NOMINAL_LATENCY, NOMINAL_RATE = 0.1, 100.0
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="wipe_curve")
+    parser.add_argument("--rates", type=float, nargs="+", default=[25.0, 50.0, 100.0, 200.0, 500.0])
+    parser.add_argument("--latencies", type=float, nargs="+", default=[0.05, 0.1, 0.3])
+    parser.add_argument("--trials", type=int, default=6, help="held-out seeds per point")
+    parser.add_argument("--seed0", type=int, default=2000)
+    parser.add_argument("--episodes", type=int, default=40, help="demonstrations for the reflexes")
+    parser.add_argument("--epochs", type=int, default=20, help="Stage II epochs per reflex")
+    parser.add_argument("--duration", type=float, default=12.0)
+    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    parser.add_argument("--out", default="out/rate_sweep")
+    args = parser.parse_args()
+    if NOMINAL_RATE not in args.rates:
+        parser.error(f"--rates must include the nominal {NOMINAL_RATE:g} Hz")
+    out = Path(args.out)
+    backbone = str(checkpoint_path("dp"))
+
+    # 1. demonstrations logged fast enough for every rate
+    import torch
+
+    from unireflex_drake.collect import collect
+    from unireflex_drake.training.stage2 import Stage2Config, train_stage2
+
+    if any(r != int(r) for r in args.rates):
+        parser.error(f"--rates must be whole Hz, got {args.rates}")
+    log_period = 1.0 / math.lcm(*(int(r) for r in args.rates))  # a whole divisor of every period
+    store = out / "demos.zarr"
+    collect(args.task, store, episodes=args.episodes, workers=args.workers,
+            override=f"{{teleop: {{log_period: {log_period!r}, sample_period: {log_period!r}}}}}")
+
+    # 2. one reflex per rate
+    torch.set_num_threads(args.workers)
+    reflexes = {}
+    for rate in args.rates:
+        path = out / f"reflex_{rate:g}hz.safetensors"
+        if not path.exists():
+            result = train_stage2(Stage2Config(backbone=backbone, data=str(store), out=str(path),
+                                               cache_dir=str(out / "cache"), epochs=args.epochs,
+                                               reflex_period=1.0 / rate, tasks=[args.task]))
+            print(f"{path}: test F_rel_L1 {result.metrics['all']['F_rel_L1']:.3f}, "
+                  f"phi_cos {result.metrics['all']['phi_cos']:.3f}")
+        reflexes[rate] = str(path)
+    torch.set_num_threads(1)
+
+    # 3. the trials, 4. the report
+    trials = sweep_trials(args.task, backbone, reflexes, [None, *args.rates], args.latencies,
+                          args.trials, args.seed0, args.duration, NOMINAL_LATENCY, NOMINAL_RATE)
+    with ProcessPoolExecutor(args.workers) as pool:
+        results = list(tqdm(pool.map(run_trial, trials), total=len(trials), desc="trials"))
+    paths = write_report(results, out, NOMINAL_LATENCY, NOMINAL_RATE)
+    print(markdown_table(summarize(results)))
+    print("wrote", ", ".join(str(p) for p in paths.values()))
+
+
+if __name__ == "__main__":
+    main()

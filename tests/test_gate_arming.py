@@ -1,0 +1,69 @@
+"""GateArming: the gate is held off at start-up, around gripper changes and on a safe stop."""
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
+
+from unireflex_drake.systems.contact_gate import ContactGate, ContactGateParams
+from unireflex_drake.systems.gate_arming import GateArming
+
+
+def _simulate(gripper_breaks, gripper_values, force, duration, stop_at=None, **params):
+    """Gripper command (ZOH), a constant wrist force, a safe stop from `stop_at`: g(t), inhibit(t)."""
+    p = ContactGateParams(**params)
+    builder = DiagramBuilder()
+    arming = builder.AddSystem(GateArming(p))
+    gate = builder.AddSystem(ContactGate(p))
+    grip = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(
+        gripper_breaks, np.atleast_2d(gripper_values))))
+    wrench = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(
+        [0.0, duration + 1.0], np.array([[0, 0, 0, 0, 0, force]] * 2).T)))
+    stop = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(
+        [0.0, stop_at or duration + 1.0, duration + 2.0], np.array([[0.0, 1.0 if stop_at else 0.0, 1.0]]))))
+    builder.Connect(grip.get_output_port(), arming.GetInputPort("gripper_target"))
+    builder.Connect(stop.get_output_port(), arming.GetInputPort("safe_stop"))
+    builder.Connect(wrench.get_output_port(), gate.GetInputPort("wrench"))
+    builder.Connect(arming.GetOutputPort("inhibit"), gate.GetInputPort("inhibit"))
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    times, g, inhibit = np.arange(0.0, duration, 0.01), [], []
+    for t in times:
+        simulator.AdvanceTo(t)
+        g.append(gate.GetOutputPort("gate").Eval(gate.GetMyContextFromRoot(context))[0])
+        inhibit.append(arming.GetOutputPort("inhibit").Eval(arming.GetMyContextFromRoot(context))[0])
+    return times, np.array(g), np.array(inhibit)
+
+
+def test_start_up_and_grasp_changes_hold_the_gate_off():
+    # 20 N throughout; the gripper closes at 1.5 s and opens at 2.5 s.
+    t, g, inhibit = _simulate([0.0, 1.5, 2.5, 10.0], [[0.0, 1.0, 0.0, 0.0]], 20.0, 3.5,
+                              arm_after=1.0, grasp_settle=0.3)
+    expected = (t < 1.0) | ((t >= 1.5) & (t < 1.8)) | ((t >= 2.5) & (t < 2.8))
+    mismatch = np.flatnonzero((inhibit > 0.5) != expected)
+    assert np.all(np.abs(t[mismatch] - np.round(t[mismatch], 1)) < 0.0015), t[mismatch]  # at edges only
+    assert np.all(g[t < 1.0] == 0.0)  # 20 N from t = 0, yet no contact before arming
+    assert g[np.searchsorted(t, 1.45)] > 0.99  # armed at 1.0 s: contact, ramp 0.2 s
+    assert g[np.searchsorted(t, 1.75)] < g[np.searchsorted(t, 1.5)]  # ramps down after the grasp
+    assert g[np.searchsorted(t, 2.45)] > 0.99
+
+
+def test_a_grasp_held_from_the_start_is_not_a_change():
+    t, g, inhibit = _simulate([0.0, 10.0], [[1.0, 1.0]], 20.0, 1.5, arm_after=0.2, grasp_settle=0.3)
+    assert np.all(inhibit[t >= 0.21] == 0.0) and g[-1] == 1.0
+
+
+def test_safe_stop_inhibits_for_good():
+    t, g, inhibit = _simulate([0.0, 10.0], [[0.0, 0.0]], 20.0, 2.5, stop_at=1.6, arm_after=0.5)
+    assert g[np.searchsorted(t, 1.55)] > 0.99
+    assert np.all(inhibit[t >= 1.62] == 1.0) and g[-1] == 0.0
+
+
+def test_arming_times_are_validated():
+    with pytest.raises(ValueError, match="arm_after"):
+        ContactGateParams(arm_after=-1.0)
+    with pytest.raises(ValueError, match="grasp_settle"):
+        ContactGateParams(grasp_settle=float("nan"))

@@ -1,0 +1,279 @@
+"""Stage II: train the reflex, plug-and-play, on top of one frozen backbone (paper §4.2).
+
+The recipe (``train_stage2``):
+
+1. backbone: loaded from its checkpoint, eval mode, every parameter ``requires_grad=False``; it
+   only ever runs to give z, and is checked bit-identical at the end;
+2. data: every task's reflex windows (stage2_data.ReflexWindows) for the scenario's rates,
+   split by episode into train / validation / test;
+3. latents: the backbone's hooked z for every window, sampled once and cached on disk
+   (latent_cache.py) — epochs never run the backbone;
+4. model: a ReflexGRU sized from the backbone and the rates, its normaliser from the train split;
+5. optimise: AdamW over the reflex's parameters only; each window is one teacher-forced
+   sequence from its chunk start with the hidden state carried step to step
+   (``ReflexGRU.forward_sequence``: h₀ from z and the pose, then one GRU step per fast sample —
+   never re-run over a sliding window); loss = w_pose·MSE(x_reflex) + w_force·L1(F_ref)
+   (both normalised) + w_stiffness·BCE(Φ_K) over Phase II samples;
+6. select: the epoch with the lowest validation loss; save it (networks/reflex_checkpoint.py)
+   with the config, the data split and the test metrics (reflex_eval.py).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm import tqdm
+
+from unireflex_drake.networks.checkpoint import load_checkpoint
+from unireflex_drake.networks.reflex_checkpoint import backbone_digest, save_reflex
+from unireflex_drake.networks.reflex_gru import REFLEX_OUTPUT_DIM, REFLEX_SLICES, ReflexGRU
+from unireflex_drake.training.latent_cache import cached_latents
+from unireflex_drake.training.stage2_data import POSE_FEEDBACK_COLUMNS, TEST, TRAIN, VAL, ReflexWindows
+
+DEFAULT_EXECUTE_STEPS = 8  # controllers_config.DEFAULT_EXECUTE_STEPS (no pydrake import here)
+
+
+def _columns(field_name: str) -> torch.Tensor:
+    return torch.tensor([i for arm in REFLEX_SLICES.values()
+                         for i in range(REFLEX_OUTPUT_DIM)[arm[field_name]]])
+
+
+POSE_COLUMNS, FORCE_COLUMNS, PHI_COLUMNS = _columns("x_reflex"), _columns("F_ref"), _columns("Phi_K")
+CONTACT_PHASE = 2
+
+
+@dataclass
+class Stage2Config:
+    """Stage II settings (rates default to the scenario's: 10 Hz actions, 100 Hz reflex)."""
+
+    backbone: str = ""  # the frozen backbone's checkpoint (.safetensors)
+    data: str = ""  # the dataset store
+    out: str = ""  # the reflex checkpoint to write (.safetensors)
+    cache_dir: str = ""  # where the latents are cached (default: beside `out`)
+    epochs: int = 30
+    batch_size: int = 64
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    grad_clip: float = 1.0
+    seed: int = 0
+    hidden_dim: int = 256  # controllers.reflex.hidden_dim
+    reflex_period: float = 0.01  # controllers.reflex.period [s]
+    action_period: float = 0.1  # controllers.policy.action_period [s]
+    execute_steps: int | None = None  # None: the backbone's own (controllers.policy)
+    latency: float = 0.1  # controllers.policy.latency [s]: the observation is this old
+    pose_target: str = "x_slave"  # dataset.Stage2Windows
+    lookahead: float = 0.1  # x_reflex is the pose target this far ahead [s] (dataset.Stage2Windows)
+    residual_pose: bool = True  # x_reflex = measured pose + Δ (networks.reflex_gru)
+    loss_weights: dict = field(default_factory=lambda: {"pose": 1.0, "force": 2.0, "stiffness": 0.5})
+    window_margin: float = 0.2  # fast steps past a chunk's execution to train on [s] (stage2_data)
+    val_fraction: float = 0.1
+    test_fraction: float = 0.1
+    min_std: float = 1e-2
+    latent_batch_size: int = 256
+    half: bool = False  # store the parameters in float16
+    tasks: list = field(default_factory=list)  # default: every task of the store
+
+    def validate(self) -> None:
+        for name in ("epochs", "batch_size", "hidden_dim", "latent_batch_size"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"Stage2Config.{name} must be >= 1, got {getattr(self, name)}")
+        if not (self.lr > 0 and self.grad_clip > 0 and self.min_std > 0 and self.reflex_period > 0
+                and self.action_period > 0 and self.latency >= 0 and self.window_margin >= 0
+                and self.lookahead >= 0):
+            raise ValueError(f"need lr, grad_clip, min_std, reflex_period, action_period > 0 and "
+                             f"latency, window_margin, lookahead >= 0; got {self.lr}, {self.grad_clip}, {self.min_std}, "
+                             f"{self.reflex_period}, {self.action_period}, {self.latency}")
+        if self.reflex_period > self.action_period:
+            raise ValueError(f"reflex_period = {self.reflex_period} s must not exceed "
+                             f"action_period = {self.action_period} s")
+        unknown = sorted(set(self.loss_weights) - {"pose", "force", "stiffness"})
+        if unknown or any(float(w) < 0 for w in self.loss_weights.values()):
+            raise ValueError(f"loss_weights takes pose, force, stiffness >= 0; got {self.loss_weights}")
+        for name in ("backbone", "out"):
+            if not getattr(self, name):
+                raise ValueError(f"Stage2Config.{name} is empty")
+
+    @property
+    def fast_steps_per_action(self) -> float:
+        """Reflex steps per action (2.5 for a 25 Hz reflex under 10 Hz actions)."""
+        ratio = self.action_period / self.reflex_period
+        return float(round(ratio)) if abs(ratio - round(ratio)) < 1e-9 else ratio
+
+
+@dataclass
+class Stage2Result:
+    out: Path
+    best_epoch: int
+    train_losses: list[float]  # per epoch
+    val_losses: list[float]
+    metrics: dict[str, Any]  # reflex_eval.reflex_metrics on the test split
+    num_parameters: int
+    backbone_parameters: int
+    wall_s: float
+
+
+def freeze(backbone: torch.nn.Module) -> torch.nn.Module:
+    """Eval mode and ``requires_grad=False`` on every parameter (the backbone never trains)."""
+    backbone.eval()
+    for p in backbone.parameters():
+        p.requires_grad_(False)
+    return backbone
+
+
+def windows_for(config: Stage2Config, backbone: torch.nn.Module) -> ReflexWindows:
+    """The reflex windows of ``config.data`` for `backbone` at the config's rates."""
+    execute = config.execute_steps or int(getattr(backbone, "execute_steps", DEFAULT_EXECUTE_STEPS))
+    return ReflexWindows.from_store(
+        config.data, tasks=config.tasks or None, horizon=backbone.horizon,
+        action_period=config.action_period, execute_steps=execute,
+        reflex_period=config.reflex_period, latency=config.latency, pose_target=config.pose_target,
+        seed=config.seed, val_fraction=config.val_fraction, test_fraction=config.test_fraction,
+        margin=config.window_margin, lookahead=config.lookahead, task_names=backbone.task_names)
+
+
+def make_reflex(backbone: torch.nn.Module, windows: ReflexWindows, config: Stage2Config) -> ReflexGRU:
+    """A ReflexGRU sized for `backbone` and the rates, normaliser from the train split."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(config.seed)
+        reflex = ReflexGRU(latent_dim=backbone.latent_dim, horizon=backbone.horizon,
+                           feedback_dim=windows.feedback.shape[-1], pose_dim=windows.pose0.shape[-1],
+                           hidden_dim=config.hidden_dim,
+                           fast_steps_per_action=config.fast_steps_per_action,
+                           max_fast_steps=max(windows.steps, math.ceil(backbone.horizon * config.fast_steps_per_action)),
+                           pose_feedback_columns=POSE_FEEDBACK_COLUMNS if config.residual_pose else None)
+    reflex.set_normalizer(**windows.normalizer_stats(config.min_std, config.residual_pose))
+    return reflex
+
+
+def batch_tensors(windows: ReflexWindows, z: np.ndarray, ids: np.ndarray) -> dict[str, torch.Tensor]:
+    """Windows `ids` (B,) -> z (B, T, H), pose0 (B, 18), feedback (B, N, 42), target (B, N, 30),
+    mask (B, N) bool, contact (B, N) bool (Phase II samples), force_scale (B,) [N]."""
+    return {"z": torch.from_numpy(z[ids]), "pose0": torch.from_numpy(windows.pose0[ids]),
+            "force_scale": torch.from_numpy(windows.force_scale[ids]),
+            "feedback": torch.from_numpy(windows.feedback[ids]),
+            "target": torch.from_numpy(windows.target[ids]),
+            "mask": torch.from_numpy(windows.mask[ids]),
+            "contact": torch.from_numpy((windows.phase[ids] == CONTACT_PHASE) & windows.mask[ids])}
+
+
+def teacher_forced(reflex: ReflexGRU, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+    """(B, N, 30) the reflex's outputs over each window from its chunk start, fed the recorded
+    feedback (what GruReflex computes in the diagram on the same inputs)."""
+    return reflex.forward_sequence(batch["z"], batch["pose0"], batch["feedback"])
+
+
+def reflex_loss(reflex: ReflexGRU, out: torch.Tensor, batch: dict[str, torch.Tensor],
+                weights: dict[str, float]) -> tuple[torch.Tensor, dict[str, float]]:
+    """(total, parts) for outputs `out` (B, N, 30) against ``batch["target"]``: the pose error
+    in units of its normaliser's std, the force error relative to ``batch["force_scale"]`` (B,)
+    (the window's task's force level; without it, the normaliser's std)."""
+    target, mask, contact = batch["target"], batch["mask"], batch["contact"]
+    std = reflex.out_std
+    pose = ((out[..., POSE_COLUMNS] - target[..., POSE_COLUMNS]) / std[POSE_COLUMNS]).pow(2)
+    scale = batch["force_scale"][:, None, None] if "force_scale" in batch else std[FORCE_COLUMNS]
+    force = ((out[..., FORCE_COLUMNS] - target[..., FORCE_COLUMNS]) / scale).abs()
+    phi = F.binary_cross_entropy(out[..., PHI_COLUMNS].clamp(1e-6, 1 - 1e-6), target[..., PHI_COLUMNS],
+                                 reduction="none")
+    m = mask.to(out.dtype)[..., None]
+    c = contact.to(out.dtype)[..., None]
+    parts = {"pose": (pose * m).sum() / (m.sum() * pose.shape[-1]).clamp(min=1),
+             "force": (force * m).sum() / (m.sum() * force.shape[-1]).clamp(min=1),
+             "stiffness": (phi * c).sum() / (c.sum() * phi.shape[-1]).clamp(min=1)}
+    total = sum(float(weights.get(k, 0.0)) * v for k, v in parts.items())
+    return total, {k: float(v.detach()) for k, v in parts.items()}
+
+
+def _epoch_loss(reflex, windows, z, ids, weights, batch_size) -> float:
+    reflex.eval()
+    total, count = 0.0, 0
+    with torch.no_grad():
+        for s in range(0, len(ids), batch_size):
+            chunk = ids[s:s + batch_size]
+            batch = batch_tensors(windows, z, chunk)
+            loss, _ = reflex_loss(reflex, teacher_forced(reflex, batch), batch, weights)
+            total, count = total + float(loss) * len(chunk), count + len(chunk)
+    return total / max(count, 1)
+
+
+def train_stage2(config: Stage2Config, windows: ReflexWindows | None = None, progress: bool = True,
+                 overwrite: bool = False, backbone: torch.nn.Module | None = None) -> Stage2Result:
+    """Train the reflex of `config` (module docstring); `windows` defaults to the store's and
+    `backbone` (already loaded, e.g. to inspect it afterwards) to ``config.backbone``'s."""
+    from unireflex_drake.training.reflex_eval import reflex_metrics  # matplotlib-free module
+
+    config.validate()
+    t0 = time.perf_counter()
+    out = Path(config.out)
+    if out.exists() and not overwrite:
+        raise FileExistsError(f"{out} exists; pass overwrite to replace it")
+
+    # 1. the frozen backbone
+    backbone = freeze(backbone if backbone is not None else load_checkpoint(config.backbone))
+    before = backbone_digest(backbone)
+
+    # 2. data, 3. latents
+    if windows is None:
+        windows = windows_for(config, backbone)
+    z, cache = cached_latents(backbone, windows.obs, windows.task, config.cache_dir or out.parent,
+                              config.seed, config.latent_batch_size, progress)
+
+    # 4. model
+    reflex = make_reflex(backbone, windows, config)
+    trainable = [p for p in reflex.parameters() if p.requires_grad]
+    optimizer = torch.optim.AdamW(trainable, lr=config.lr, weight_decay=config.weight_decay)
+    train_ids, val_ids = windows.indices(TRAIN), windows.indices(VAL)
+    if not len(val_ids):
+        val_ids = train_ids  # too few episodes to hold some out: select on the training loss
+    steps_per_epoch = int(np.ceil(len(train_ids) / config.batch_size))
+    schedule = torch.optim.lr_scheduler.OneCycleLR(optimizer, config.lr, total_steps=config.epochs * steps_per_epoch,
+                                                   pct_start=0.1)
+
+    # 5. optimise, 6. select
+    weights = {k: float(v) for k, v in config.loss_weights.items()}
+    best, best_epoch, train_losses, val_losses = None, -1, [], []
+    bar = tqdm(range(config.epochs), disable=not progress, desc=f"stage II {backbone.kind}",
+               unit="epoch", dynamic_ncols=True)
+    for epoch in bar:
+        reflex.train()
+        order = np.random.default_rng([config.seed, epoch]).permutation(train_ids)
+        running = []
+        for s in range(0, len(order), config.batch_size):
+            batch = batch_tensors(windows, z, order[s:s + config.batch_size])
+            loss, _ = reflex_loss(reflex, teacher_forced(reflex, batch), batch, weights)
+            if not torch.isfinite(loss):
+                raise RuntimeError(f"stage II: loss is {loss.item()} in epoch {epoch}")
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(trainable, config.grad_clip)
+            optimizer.step()
+            schedule.step()
+            running.append(float(loss.detach()))
+        train_losses.append(float(np.mean(running)))
+        val_losses.append(_epoch_loss(reflex, windows, z, val_ids, weights, config.batch_size))
+        if best is None or val_losses[-1] < val_losses[best_epoch]:
+            best, best_epoch = copy.deepcopy(reflex.state_dict()), epoch
+        bar.set_postfix(train=f"{train_losses[-1]:.4f}", val=f"{val_losses[-1]:.4f}", best=best_epoch)
+    bar.close()
+    reflex.load_state_dict(best)
+    reflex.eval()
+
+    if backbone_digest(backbone) != before or any(p.grad is not None for p in backbone.parameters()):
+        raise RuntimeError("stage II changed the frozen backbone")  # cannot happen: it is never optimised
+    test_ids = windows.indices(TEST)
+    metrics = reflex_metrics(reflex, windows, z, test_ids if len(test_ids) else val_ids)
+    info = {"stage2": {k: v for k, v in dataclasses.asdict(config).items()},
+            "data": windows.describe(), "latent_cache": str(cache), "best_epoch": best_epoch,
+            "train_losses": train_losses, "val_losses": val_losses, "test_metrics": metrics}
+    save_reflex(reflex, backbone, out, half=config.half, overwrite=True, info=info)
+    return Stage2Result(out, best_epoch, train_losses, val_losses, metrics,
+                        sum(p.numel() for p in reflex.parameters()),
+                        sum(p.numel() for p in backbone.parameters()), time.perf_counter() - t0)
