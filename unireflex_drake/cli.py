@@ -85,20 +85,21 @@ def _collect(args) -> int:
     return 0
 
 
-def _train_backbone(args) -> int:
-    import torch
+def _torch_threads(args) -> None:
+    if args.threads is not None:
+        import torch
 
+        torch.set_num_threads(args.threads)
+
+
+def _train_backbone(args) -> int:
     from .training import Stage1Config, train_stage1
 
-    if args.threads is not None:
-        torch.set_num_threads(args.threads)
+    _torch_threads(args)
     config = Stage1Config(kind=args.kind, data=args.data, out=args.out, steps=args.steps,
                           seed=args.seed, batch_size=args.batch_size, half=args.half)
     try:
         result = train_stage1(config, progress=not args.quiet, overwrite=args.overwrite)
-    except (FileExistsError, FileNotFoundError) as error:
-        print(f"unireflex train-backbone: error: {error}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         print(f"unireflex train-backbone: interrupted; the last training state is kept in "
               f"{config.state_path()}: rerun the same command to resume", file=sys.stderr)
@@ -116,20 +117,13 @@ def _train_backbone(args) -> int:
 def _train_reflex(args) -> int:
     import json
 
-    import torch
-
     from .training.stage2 import Stage2Config, train_stage2
 
-    if args.threads is not None:
-        torch.set_num_threads(args.threads)
+    _torch_threads(args)
     config = Stage2Config(backbone=args.backbone, data=args.data, out=args.out, epochs=args.epochs,
                           seed=args.seed, batch_size=args.batch_size, half=args.half,
                           tasks=list(args.tasks or []))
-    try:
-        result = train_stage2(config, progress=not args.quiet, overwrite=args.overwrite)
-    except (FileExistsError, FileNotFoundError) as error:
-        print(f"unireflex train-reflex: error: {error}", file=sys.stderr)
-        return 2
+    result = train_stage2(config, progress=not args.quiet, overwrite=args.overwrite)
     print(f"{result.out}: reflex of {result.num_parameters} parameters "
           f"({100 * result.num_parameters / result.backbone_parameters:.2f} % of the frozen "
           f"backbone's {result.backbone_parameters}), best epoch {result.best_epoch}, "
@@ -245,7 +239,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.run(args)
-    except (ValueError, KeyError) as error:  # bad input: say what, not a traceback
+    except (ValueError, KeyError, FileExistsError, FileNotFoundError) as error:  # bad input: say what, not a traceback
         print(f"unireflex {args.command}: error: {error}", file=sys.stderr)
         return 2
 

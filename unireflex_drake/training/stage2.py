@@ -208,7 +208,7 @@ def train_stage2(config: Stage2Config, windows: ReflexWindows | None = None, pro
                  overwrite: bool = False, backbone: torch.nn.Module | None = None) -> Stage2Result:
     """Train the reflex of `config` (module docstring); `windows` defaults to the store's and
     `backbone` (already loaded, e.g. to inspect it afterwards) to ``config.backbone``'s."""
-    from unireflex_drake.training.reflex_eval import reflex_metrics  # matplotlib-free module
+    from unireflex_drake.training.reflex_eval import reflex_metrics  # it imports this module
 
     config.validate()
     t0 = time.perf_counter()
