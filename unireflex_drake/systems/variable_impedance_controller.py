@@ -384,13 +384,12 @@ class VariableImpedanceController(LeafSystem):
         f0, f1, f2 = self._wrench.Eval(context)[3:].tolist()
         return math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
 
-    def _first_violation(self, context, c: list, s: list):
+    def _first_violation(self, c: list, s: list, norm: float):
         """(limit, value, threshold, index) of the first limit exceeded, or None (`c`: the
-        command, `s`: the state, as lists)."""
+        command, `s`: the state, as lists; `norm`: ‖wrist force‖)."""
         limits = self._safety
         if c[C_REFLEX] > 0.5:
             return "reflex_output", c[C_REFLEX_VALUE], c[C_REFLEX_LIMIT], -1
-        norm = self._wrist_force(context)
         if not math.isfinite(norm) or s[S_FORCE_TIME] > limits.measurement_window + 1e-9 * self._period:
             return "cartesian_force", norm, limits.cartesian_force, -1
         window = limits.saturation_window + 1e-9 * self._period
@@ -423,12 +422,12 @@ class VariableImpedanceController(LeafSystem):
             limits, dt = self._safety, self._period
             over = any(abs(t) > b for t, b in zip(c[C_TAU], limits.joint_torque))
             s[S_CLAMP_TIME] = s[S_CLAMP_TIME] + dt if over else 0.0
-            over = self._wrist_force(context) > limits.cartesian_force
-            s[S_FORCE_TIME] = s[S_FORCE_TIME] + dt if over else 0.0
+            norm = self._wrist_force(context)
+            s[S_FORCE_TIME] = s[S_FORCE_TIME] + dt if norm > limits.cartesian_force else 0.0
             over = c[C_SPEED] > limits.ee_velocity[0] or c[C_OMEGA] > limits.ee_velocity[1]
             s[S_SPEED_TIME] = s[S_SPEED_TIME] + dt if over else 0.0
             if s[S_TRIPPED] < 0.5:
-                trip = self._first_violation(context, c, s)
+                trip = self._first_violation(c, s, norm)
                 if trip is not None:
                     limit, value, threshold, index = trip
                     s[S_STATUS] = [1.0, CODE[limit], context.get_time(), value, threshold, index]
