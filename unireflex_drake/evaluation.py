@@ -24,8 +24,7 @@ def evaluate_episode(scenario, backbone, reflex=None, duration: float | None = N
     log = evaluate_episode_log(scenario, backbone, reflex, duration, progress=progress)
     arrays = dict(log.arrays)
     arrays.setdefault("task_state", np.zeros((len(arrays["time"]), 0)))
-    layout = log.layout
-    result = TASKS[scenario.task].success(getattr(scenario, scenario.task), arrays, layout)
+    result = TASKS[scenario.task].success(getattr(scenario, scenario.task), arrays, log.layout)
     grasps = [e for e in log.events if " grasps " in e or " releases " in e]
     return {**result, "grasp_events": float(len(grasps)),
             "safety_stops": float(sum(r is not None for r in log.safety.values())),
@@ -38,10 +37,8 @@ def evaluate_episode_log(scenario, backbone, reflex=None, duration: float | None
     ``task_state``) plus `ports`; ``log.layout`` is the station's task layout."""
     diagram = MakeUniReflexDiagram(scenario, backbone, reflex)
     extra = ("task_state",) if diagram.HasOutputPort("task_state") else ()
-    log = run_episode(diagram, duration or scenario.duration, SUCCESS_PORTS + extra + tuple(ports),
-                      faults=scenario.faults, progress=progress, seed=scenario.seed)
-    log.layout = diagram.GetSubsystemByName("station").layout
-    return log
+    return run_episode(diagram, duration or scenario.duration, SUCCESS_PORTS + extra + tuple(ports),
+                       faults=scenario.faults, progress=progress, seed=scenario.seed)
 
 
 # Sampled by ``policy_episode`` (beside SUCCESS_PORTS): what the determinism checks compare.

@@ -128,9 +128,11 @@ class EpisodeLog:
     arrays: dict[str, np.ndarray]
     safety: dict[str, dict | None] = field(default_factory=dict)
     faults: list[dict] = field(default_factory=list)
+    layout: object = None  # the station's task layout (what the task's success test reads)
 
     def digest(self) -> str:
-        """SHA-256 of everything in the log (bit-exact: array bytes, dtypes, shapes, text)."""
+        """SHA-256 of everything the log recorded (bit-exact: array bytes, dtypes, shapes, text;
+        not the layout, which the scenario and seed determine)."""
         h = hashlib.sha256()
         h.update(json.dumps([self.status, self.message, self.end_time, self.events, self.safety,
                              self.faults], sort_keys=True, default=str).encode())
@@ -249,7 +251,7 @@ def _rollout(diagram, duration, ports, faults, check_period, progress, grasp_tol
     arrays = {name: np.asarray(values[:n], float) for name, values in samples.items()}
     return simulator, EpisodeLog(status, message, float(context.get_time()), events, arrays,
                                  _safety_records(diagram, context, events),
-                                 records + _fault_records(diagram, context))
+                                 records + _fault_records(diagram, context), station.layout)
 
 
 def _safety_records(diagram, context, events: list[str]) -> dict:

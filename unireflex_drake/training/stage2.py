@@ -33,13 +33,13 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
+from unireflex_drake.dataset.loader import EXECUTE_STEPS
 from unireflex_drake.networks.checkpoint import load_checkpoint
 from unireflex_drake.networks.reflex_checkpoint import backbone_digest, save_reflex
 from unireflex_drake.networks.reflex_gru import REFLEX_OUTPUT_DIM, REFLEX_SLICES, ReflexGRU
 from unireflex_drake.training.latent_cache import cached_latents
 from unireflex_drake.training.stage2_data import POSE_FEEDBACK_COLUMNS, TEST, TRAIN, VAL, ReflexWindows
 
-DEFAULT_EXECUTE_STEPS = 8  # controllers_config.DEFAULT_EXECUTE_STEPS (no pydrake import here)
 
 
 def _columns(field_name: str) -> torch.Tensor:
@@ -131,7 +131,7 @@ def freeze(backbone: torch.nn.Module) -> torch.nn.Module:
 
 def windows_for(config: Stage2Config, backbone: torch.nn.Module) -> ReflexWindows:
     """The reflex windows of ``config.data`` for `backbone` at the config's rates."""
-    execute = config.execute_steps or int(getattr(backbone, "execute_steps", DEFAULT_EXECUTE_STEPS))
+    execute = config.execute_steps or int(getattr(backbone, "execute_steps", EXECUTE_STEPS))
     return ReflexWindows.from_store(
         config.data, tasks=config.tasks or None, horizon=backbone.horizon,
         action_period=config.action_period, execute_steps=execute,
