@@ -10,8 +10,8 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 from backbone_fixtures import K_STEPS, KINDS, TINY, one_torch_thread, random_obs, tiny_backbone  # noqa: F401
 from unireflex_drake.networks import (
-    ACTION_DIM, MAX_KEYPOINTS, OBS_DIM, TASK_NAMES, ChunkBackbone, LatentHook, MlpChunkBackbone,
-    make_backbone, pad_observation)
+    ACTION_DIM, MAX_KEYPOINTS, OBS_DIM, PROPRIO_DIM, TASK_NAMES, ChunkBackbone, LatentHook,
+    MlpChunkBackbone, make_backbone, pad_observation)
 from unireflex_drake.networks.generative_backbone import masked_mse
 from unireflex_drake.systems.chunk_policy import ChunkPolicy
 
@@ -73,7 +73,7 @@ def test_sampling_is_seeded_and_task_conditioned(kind):
 def test_clear_errors(kind):
     model = tiny_backbone(kind)
     g = torch.Generator().manual_seed(0)
-    with pytest.raises(ValueError, match=r"expected \(B, 42\).*pad_observation"):
+    with pytest.raises(ValueError, match=rf"expected \(B, {OBS_DIM}\).*pad_observation"):
         model.sample_chunk(torch.zeros(1, 33), g)
     with pytest.raises(ValueError, match="expected"):
         model.sample_chunk(torch.zeros(OBS_DIM), g)
@@ -145,15 +145,15 @@ def test_default_widths_are_small(kind):
 
 def test_pad_observation():
     k = 5
-    obs = np.arange(3 * k + 18, dtype=np.float64)[None].repeat(2, 0)  # (2, 33)
+    obs = np.arange(3 * k + PROPRIO_DIM, dtype=np.float64)[None].repeat(2, 0)  # (2, 35)
     padded = pad_observation(obs)
     assert padded.shape == (2, OBS_DIM) and padded.dtype == obs.dtype
     np.testing.assert_array_equal(padded[:, :3 * k], obs[:, :3 * k])
     np.testing.assert_array_equal(padded[:, 3 * k:3 * MAX_KEYPOINTS], 0.0)
-    np.testing.assert_array_equal(padded[:, -18:], obs[:, -18:])
+    np.testing.assert_array_equal(padded[:, -PROPRIO_DIM:], obs[:, -PROPRIO_DIM:])
     assert torch.equal(pad_observation(torch.as_tensor(obs)), torch.as_tensor(padded))
     assert pad_observation(padded[:, :OBS_DIM]).shape == (2, OBS_DIM)  # K = MAX_KEYPOINTS: unchanged
-    for width in (17, 34, 3 * (MAX_KEYPOINTS + 1) + 18):
+    for width in (19, 36, 3 * (MAX_KEYPOINTS + 1) + PROPRIO_DIM):
         with pytest.raises(ValueError, match=f"width {width}"):
             pad_observation(np.zeros(width))
 

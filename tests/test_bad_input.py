@@ -62,7 +62,7 @@ def test_out_of_range_values(override, match):
 
 def small_backbone():
     torch.manual_seed(0)
-    return MlpChunkBackbone(obs_dim=33, latent_dim=8, widths=(16,))
+    return MlpChunkBackbone(obs_dim=35, latent_dim=8, widths=(16,))
 
 
 def test_execute_steps_above_the_backbones_horizon_is_refused_naming_both():
@@ -76,7 +76,7 @@ def test_execute_steps_above_the_backbones_horizon_is_refused_naming_both():
 
 def test_a_reflex_of_another_backbone_is_refused():
     scenario = load_scenario("wipe_incline_demo", override="{controllers: {reflex: {hidden_dim: 8}}}")
-    other = MlpChunkBackbone(obs_dim=33, latent_dim=12, widths=(16,))
+    other = MlpChunkBackbone(obs_dim=35, latent_dim=12, widths=(16,))
     with pytest.raises(ValueError, match=r"latent_dim=12.*does not fit backbone \(latent_dim=8"):
         MakeUniReflexDiagram(scenario, small_backbone(), make_reflex_network(scenario, other))
 

@@ -289,7 +289,8 @@ def test_window_padding_and_masks():
     w = Stage1Windows([episode], n_obs=3, horizon=4, action_period=0.05, stride=1)  # P = 5
     assert len(w) == n
     obs, act = observation(episode.arrays), action(episode.arrays)
-    assert obs.shape == (n, 3 * 2 + 18) and act.shape == (n, 20)
+    assert obs.shape == (n, 3 * 2 + 18 + 2) and act.shape == (n, 20)  # + both grasp statuses
+    np.testing.assert_array_equal(obs[:, -2:], episode.arrays["gripper"])
     item = w[7]
     assert np.array_equal(item["obs"], obs[[0, 2, 7]])  # 7−10 < 0 repeats the first sample
     assert np.array_equal(item["action"], act[[7, 12, 17, 22]]) and item["action_mask"].all()

@@ -24,7 +24,7 @@ def scenario():
     return load_scenario("wipe_incline_demo", override="{controllers: {reflex: {hidden_dim: 32}}}")
 
 
-def small_backbone(obs_dim=33):
+def small_backbone(obs_dim=35):
     torch.manual_seed(0)
     return MlpChunkBackbone(obs_dim=obs_dim, latent_dim=16, widths=(32,))
 
@@ -42,10 +42,10 @@ def test_subsystems_and_ports(scenario):
 
 
 def test_mismatched_backbone_or_reflex_is_refused(scenario):
-    with pytest.raises(ValueError, match="obs_dim = 30 but .* 33 entries"):
+    with pytest.raises(ValueError, match="obs_dim = 30 but .* 35 entries"):
         backbone = small_backbone(obs_dim=30)
         MakeUniReflexDiagram(scenario, backbone, make_reflex_network(scenario, backbone))
-    backbone, other = small_backbone(), MlpChunkBackbone(obs_dim=33, latent_dim=8, widths=(8,))
+    backbone, other = small_backbone(), MlpChunkBackbone(obs_dim=35, latent_dim=8, widths=(8,))
     with pytest.raises(ValueError, match="does not fit backbone"):
         MakeUniReflexDiagram(scenario, backbone, make_reflex_network(scenario, other))
 
@@ -59,7 +59,7 @@ def test_closed_loop_runs_and_holds_phase_one_targets(scenario):
     backbone = small_backbone()
     mean = np.concatenate([pose_from_transform(layout.initial_tcp_poses["left"]), [1.0],
                            pose_from_transform(layout.initial_tcp_poses["right"]), [0.0]])
-    backbone.set_normalizer(np.zeros(33), np.ones(33), mean, np.full(20, 1e-5))
+    backbone.set_normalizer(np.zeros(35), np.ones(35), mean, np.full(20, 1e-5))
     diagram = MakeUniReflexDiagram(scenario, backbone, make_reflex_network(scenario, backbone))
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
@@ -104,7 +104,7 @@ def test_a_multi_task_backbone_gets_the_padded_observation_its_task_and_its_chun
     station, policy = diagram.GetSubsystemByName("station"), diagram.GetSubsystemByName("chunk_policy")
     raw = station.GetOutputPort("observation").Eval(station.GetMyContextFromRoot(context))
     fed = policy.GetInputPort("observation").Eval(policy.GetMyContextFromRoot(context))
-    assert raw.shape == (36,) and fed.shape == (42,)
+    assert raw.shape == (38,) and fed.shape == (44,)
     np.testing.assert_array_equal(fed, pad_observation(raw))
     assert policy._task.tolist() == [task_index("flip_chip_box", backbone.task_names)]
     assert policy.chunk_period == pytest.approx(16 * 0.1)  # the world model's long chunks

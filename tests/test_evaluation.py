@@ -21,7 +21,7 @@ def test_wilson_interval_matches_the_closed_form():
 def test_record_rollout_samples_every_check_and_the_grasp_status():
     scenario = load_scenario("wipe_incline_demo")
     torch.manual_seed(0)
-    diagram = MakeUniReflexDiagram(scenario, MlpChunkBackbone(obs_dim=33, latent_dim=8, widths=(16,)),
+    diagram = MakeUniReflexDiagram(scenario, MlpChunkBackbone(obs_dim=35, latent_dim=8, widths=(16,)),
                                    None)
     _, events, arrays = record_rollout(diagram, 0.2, ("keypoints_true", "right.tcp_pose"))
     np.testing.assert_allclose(arrays["time"], np.arange(21) * 0.01, atol=1e-12)
@@ -37,7 +37,7 @@ def test_record_rollout_samples_every_check_and_the_grasp_status():
 def test_an_untrained_policy_fails_the_lift_and_the_episode_is_scored():
     scenario = load_scenario("wipe_incline_demo", override="{seed: 5}")
     torch.manual_seed(0)
-    result = evaluate_episode(scenario, MlpChunkBackbone(obs_dim=33, latent_dim=8, widths=(16,)),
+    result = evaluate_episode(scenario, MlpChunkBackbone(obs_dim=35, latent_dim=8, widths=(16,)),
                               duration=0.5)
     assert result["phase_I"] == 0.0 and result["phase_II"] == 0.0
     assert set(result) >= {"strip_coverage", "grasp_events"}

@@ -32,7 +32,7 @@ def holding_networks(scenario, reflex: bool):
     torch.manual_seed(0)
     layout = MakeBimanualStation(scenario).layout
     poses = {arm: pose_from_transform(layout.initial_tcp_poses[arm]) for arm in ("left", "right")}
-    return diagram_holding_networks(scenario, poses, {"left": 1.0, "right": 0.0}, 33, reflex,
+    return diagram_holding_networks(scenario, poses, {"left": 1.0, "right": 0.0}, 35, reflex,
                                     latent_dim=8, widths=(16,))
 
 
@@ -120,7 +120,7 @@ def test_isolated_spikes_do_not_close_the_gate():
 # --- the slow policy ----------------------------------------------------------------------------
 def overrun_policy(mode):
     torch.manual_seed(0)
-    backbone = MlpChunkBackbone(obs_dim=33, latent_dim=8, widths=(16,))
+    backbone = MlpChunkBackbone(obs_dim=35, latent_dim=8, widths=(16,))
     policy = OverrunChunkPolicy(backbone, 0.05, 4, 0.05, seed=0, task=None,
                                 config=PolicyOverrunConfig(mode=mode, chunk=1, delay=0.1))
     return policy
@@ -132,7 +132,7 @@ def test_late_or_missing_chunk_keeps_the_previous_one_running(mode):
     policy = overrun_policy(mode)  # P = 0.2 s, L = 0.05 s: chunk 1 due at 0.25 s
     simulator = Simulator(policy)
     context = simulator.get_mutable_context()
-    policy.GetInputPort("observation").FixValue(context, np.linspace(-1, 1, 33))
+    policy.GetInputPort("observation").FixValue(context, np.linspace(-1, 1, 35))
     count = policy.GetOutputPort("chunk_count")
     simulator.AdvanceTo(0.1)
     chunk0 = policy.GetOutputPort("right.pose_target").Eval(context).copy()
@@ -159,7 +159,7 @@ def test_overrun_in_the_diagram_is_logged():
 def test_overrun_needs_room_before_the_next_chunk():
     with pytest.raises(ValueError, match=r"policy_overrun\.delay = 0\.2 s.*0\.25 s must stay below"
                                          r" the chunk period 0\.2 s"):
-        OverrunChunkPolicy(MlpChunkBackbone(obs_dim=33), 0.05, 4, 0.05, seed=0, task=None,
+        OverrunChunkPolicy(MlpChunkBackbone(obs_dim=35), 0.05, 4, 0.05, seed=0, task=None,
                            config=PolicyOverrunConfig(mode="late", delay=0.2))
 
 

@@ -100,3 +100,31 @@ def test_the_demonstration_flips_the_box(demo):
     # The fingertip pushes the box: the box–stop force is what the right wrist feels along x_S.
     force = np.linalg.norm(demo.arrays["object_contact_forces"], axis=1)
     assert force[phase2].mean() > 2.0
+
+
+@pytest.mark.parametrize("seed", [1, 9])  # the fastest operators of the first ten (speed ≈ 1.2)
+def test_the_scripted_tool_turn_stays_within_the_pandas_limits(seed):
+    """The master's tool turns slower than the Panda may (2.5 rad/s, with margin for the slave's
+    lag) and its wrist never reaches a joint limit: with the tool rolled exactly π, joint 7 ran
+    into its +2.90 rad stop at the end of the reach and the slave jerked at up to 5.5 rad/s."""
+    from unireflex_drake.models.arm_plant import make_arm_control_plant
+    from unireflex_drake.models.panda import POSITION_LOWER, POSITION_UPPER
+    from unireflex_drake.station.bimanual_station import MakeBimanualStation, arm_base_pose
+    from unireflex_drake.teleop.master import sample_master
+
+    scenario = load_scenario("flip_chip_box_demo", override=f"{{seed: {seed}}}")
+    station = MakeBimanualStation(scenario)
+    script = fcb.teleop_script(station.layout, scenario.flip_chip_box, scenario.teleop)
+    plant, tcp = make_arm_control_plant(arm_base_pose(scenario.station, "right"))
+    master = sample_master(*script.masters["right"], plant, tcp, station.initial_positions["right"],
+                           scenario.teleop.sample_period)
+    R = master.X_WT[:, :3, :3]
+    turn = np.array([RotationMatrix(a.T @ b).ToAngleAxis().angle() for a, b in zip(R[:-1], R[1:])])
+    assert (turn / np.diff(master.times)).max() < 2.0  # rad/s
+    margin = np.minimum(master.q - POSITION_LOWER, POSITION_UPPER - master.q)
+    assert margin.min() > 0.1  # rad, every joint at every sample
+    # ... and the (rolled) fingertip block never dips into the table (top face at z = 0)
+    from unireflex_drake.models.hand import FINGERTIP_BOX
+    corners = np.array([[sx, sy, sz, 1.0] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    corners[:, :3] *= np.asarray(FINGERTIP_BOX) / 2  # homogeneous, in the TCP frame
+    assert (master.X_WT @ corners.T)[:, 2].min() > 0.0

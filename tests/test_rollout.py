@@ -1,5 +1,6 @@
 """Closed-loop rollouts: the policy's gripper command closes and opens the grasp constraints."""
 
+import pytest
 import torch
 
 from unireflex_drake.diagram import MakeUniReflexDiagram, holding_networks
@@ -15,11 +16,11 @@ def holding_policy(scenario, right_target, right_gripper: float):
     """Untrained networks whose output statistics command fixed targets (σ = 1e-5): the same
     pose from the chunk and from the reflex, no reference force."""
     torch.manual_seed(0)
-    layout = MakeBimanualStation(scenario).layout
-    targets = {"left": pose_from_transform(layout.initial_tcp_poses["left"]),
+    station = MakeBimanualStation(scenario)
+    targets = {"left": pose_from_transform(station.layout.initial_tcp_poses["left"]),
                "right": pose_from_transform(right_target)}
-    backbone, reflex = holding_networks(scenario, targets, {"left": 1.0, "right": right_gripper}, 33,
-                                        latent_dim=16, widths=(32,))
+    backbone, reflex = holding_networks(scenario, targets, {"left": 1.0, "right": right_gripper},
+                                        station.observation_size, latent_dim=16, widths=(32,))
     return MakeUniReflexDiagram(scenario, backbone, reflex)
 
 
@@ -43,3 +44,31 @@ def test_gripper_release_opens_a_held_grasp():
     simulator, events = run_rollout(diagram, duration=0.05)
     assert not diagram.GetSubsystemByName("station").is_grasped(simulator.get_context(), "right", "wiper")
     assert events == ["t=0.000 right releases wiper"]
+
+
+def _left_sag(scenario, monkeypatch=None) -> float:
+    """How far [m] the left TCP sinks below its (held) target after 1.5 s of holding."""
+    layout = MakeBimanualStation(scenario).layout
+    diagram = holding_policy(scenario, layout.initial_tcp_poses["right"], right_gripper=0.0)
+    simulator, _ = run_rollout(diagram, duration=1.5)
+    station = diagram.GetSubsystemByName("station")
+    context = station.GetMyContextFromRoot(simulator.get_context())
+    tcp = station.GetOutputPort("left.tcp_pose").Eval(context)
+    return float(layout.initial_tcp_poses["left"].translation()[2] - tcp[2])
+
+
+def test_the_vic_carries_the_arms_load_setting(monkeypatch):
+    """Peel Note's left hand holds the 1 kg support from the start. The VIC's gravity model
+    carries it (the arm's load setting, as the demonstrations' slave): the hand holds its
+    target. Without the load setting it sinks by m·g/k_z (1 kg · 9.81 / 800 N/m = 12 mm)."""
+    scenario = load_scenario("peel_note_demo", override=SMALL_REFLEX)
+    station = MakeBimanualStation(scenario)
+    mass, _ = station.load_setting("left")
+    assert mass == station.plant.GetBodyByName("support").default_mass() == 1.0
+    assert station.load_setting("right") is None  # the note is grasped later: not in it
+    assert abs(_left_sag(scenario)) < 2e-3
+    from unireflex_drake.station.bimanual_station import BimanualStation
+    monkeypatch.setattr(BimanualStation, "load_setting", lambda self, arm: None)
+    k_z = scenario.controllers.vic.k_base[2]
+    held = mass + station.plant.GetBodyByName("note").default_mass()  # the note is glued on
+    assert _left_sag(scenario) == pytest.approx(held * 9.81 / k_z, rel=0.25)

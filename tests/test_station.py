@@ -47,7 +47,9 @@ def test_exported_ports(station):
         for port, size in (("wrench", 6), ("wrench_raw", 6), ("tcp_pose", 9), ("tcp_velocity", 6)):
             assert station.GetOutputPort(f"{arm}.{port}").size() == size
         assert not station.HasInputPort(f"{arm}.desired_state")  # torque control by default
-    assert station.GetOutputPort("observation").size() == station.observation_size == 33
+    # 5 keypoints (15) + both TCP poses (18) + both grasp statuses (2)
+    assert station.GetOutputPort("observation").size() == station.observation_size == 35
+    assert station.GetOutputPort("grasp_status").size() == 2
     pd = MakeBimanualStation(Scenario(seed=3), joint_pd=True)
     assert pd.GetInputPort("right.desired_state").size() == 14
 
@@ -65,8 +67,18 @@ def test_grasps_toggle_per_context_and_unknown_grasps_are_named(station):
     station.initialize_grasps(context)
     assert station.is_grasped(context, "left", "board")
     assert not station.is_grasped(context, "right", "wiper")
+    fresh = station.CreateDefaultContext()  # a new Context reports the layout's start status
+    np.testing.assert_array_equal(station.GetOutputPort("grasp_status").Eval(fresh), [1.0, 0.0])
+    status = lambda: station.GetOutputPort("grasp_status").Eval(context)  # noqa: E731
+    observed = lambda: station.GetOutputPort("observation").Eval(context)[-2:]  # noqa: E731
+    np.testing.assert_array_equal(status(), [1.0, 0.0])
     station.set_grasp(context, "right", "wiper", True)
     assert station.is_grasped(context, "right", "wiper")
+    np.testing.assert_array_equal(status(), [1.0, 1.0])  # the status mirrors the constraints
+    np.testing.assert_array_equal(observed(), [1.0, 1.0])  # and the policy observes it
+    station.set_grasp(context, "left", "board", False)
+    np.testing.assert_array_equal(observed(), [0.0, 1.0])
+    assert station.GetOutputPort("grasp_status").Eval(fresh)[1] == 0.0  # per Context
     with pytest.raises(KeyError, match="no grasp of 'board' by the right arm"):
         station.set_grasp(context, "right", "board", True)
 

@@ -49,7 +49,7 @@ def test_the_diagram_feeds_the_biased_target_to_that_arm_only():
         "{seed: 4, tcp_bias: {enabled: true, arm: right, start: always}, "
         "controllers: {reflex: {hidden_dim: 16}}}"))
     torch.manual_seed(0)
-    backbone = MlpChunkBackbone(obs_dim=33, latent_dim=8, widths=(16,))
+    backbone = MlpChunkBackbone(obs_dim=35, latent_dim=8, widths=(16,))
     diagram = MakeUniReflexDiagram(scenario, backbone, make_reflex_network(scenario, backbone))
     context = diagram.CreateDefaultContext()
     diagram.GetSubsystemByName("station").initialize_grasps(context)

@@ -1,20 +1,14 @@
 """benchmarks/training_cost.py measures what it says: Stage II has only the reflex trainable and
 leaves the frozen backbone without gradients; joint fine-tuning backpropagates into both."""
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "training_cost.py"
+from benchmark_scripts import load_benchmark
 
 
 @pytest.fixture(scope="module")
 def training_cost():
-    spec = importlib.util.spec_from_file_location("training_cost", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("training_cost")
 
 
 @pytest.mark.parametrize("row", ["dp", "wam"])

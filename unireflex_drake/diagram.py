@@ -189,7 +189,8 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None)
 
     # 3. Per arm: the contact gate and the variable impedance controller.
     for arm in ARMS:
-        control_plant, tcp = make_arm_control_plant(arm_base_pose(scenario.station, arm))
+        control_plant, tcp = make_arm_control_plant(arm_base_pose(scenario.station, arm),
+                                                    payload=station.load_setting(arm))
         vic = builder.AddNamedSystem(f"{arm}_vic", VariableImpedanceController(
             control_plant, tcp, controllers.vic, station.initial_positions[arm], name=f"{arm}_vic",
             safety=controllers.safety, tank=controllers.energy_tank,

@@ -1,7 +1,7 @@
 """Regenerates the shipped backbone checkpoints from a fresh demonstration dataset.
 
     python -m unireflex_drake.checkpoints.regenerate [--episodes 200] [--steps 20000]
-        [--data data/demos.zarr] [--workers 2] [--kinds dp flow wam] [--overwrite]
+        [--data data/demos.zarr] [--workers 2] [--kinds dp flow wam] [--overwrite] [--no-collect]
 
 1. collect `episodes` teleoperated demonstrations of every task into `data` (resumable: a
    rerun completes what is missing; seeds 0…episodes−1);
@@ -25,6 +25,8 @@ def main(argv=None):
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     parser.add_argument("--kinds", nargs="+", default=["dp", "flow", "wam"])
     parser.add_argument("--overwrite", action="store_true", help="replace existing checkpoints")
+    parser.add_argument("--no-collect", action="store_true",
+                        help="skip step 1: train on `data` as it is")
     args = parser.parse_args(argv)
 
     import torch
@@ -36,7 +38,7 @@ def main(argv=None):
     existing = [str(checkpoint_path(k)) for k in args.kinds if checkpoint_path(k).exists()]
     if existing and not args.overwrite:
         parser.error(f"{existing} exist; pass --overwrite to replace them")
-    for task in TASKS:  # 1. the demonstrations
+    for task in [] if args.no_collect else TASKS:  # 1. the demonstrations
         collect(task, args.data, episodes=args.episodes, workers=args.workers)
     torch.set_num_threads(args.workers)
     for kind in args.kinds:  # 2.–3. Stage I, one checkpoint per kind

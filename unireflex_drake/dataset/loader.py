@@ -4,8 +4,9 @@ Everything here is numpy (no torch, no pydrake): a window set has ``__len__`` an
 ``__getitem__`` returning a dict of numpy arrays, so ``torch.utils.data.DataLoader`` takes it as is.
 
 **Observation** (what ChunkPolicy's ``observation`` port carries, BimanualStation's layout) at fast
-sample t: ``[keypoints[t] (3K), x_slave[t, left] (9), x_slave[t, right] (9)]`` — the noisy object
-keypoints and both *slave* (robot) TCP poses; never force.
+sample t: ``[keypoints[t] (3K), x_slave[t, left] (9), x_slave[t, right] (9), gripper[t] (2)]`` —
+the noisy object keypoints, both *slave* (robot) TCP poses and whether each hand holds its object
+(the grasp status); never force.
 
 **Action** (``networks.chunk_backbone``'s 20-dim layout) at fast sample t:
 ``[x_master[t, left] (9), gripper[t, left] (1), x_master[t, right] (9), gripper[t, right] (1)]``
@@ -14,7 +15,7 @@ grasp is closed (a rollout closes it above 0.5).
 
 With P = action_period / dt fast samples per action (dt = the episode's log period):
 
-- Stage I window at t: ``obs`` (n_obs, 3K+18) at t − (n_obs−1−j)·P for j = 0..n_obs−1 (oldest
+- Stage I window at t: ``obs`` (n_obs, 3K+20) at t − (n_obs−1−j)·P for j = 0..n_obs−1 (oldest
   first; before the start the first sample repeats), ``action`` (T_slow, 20) at t + j·P for
   j = 0..T_slow−1 (past the end the last sample repeats, ``action_mask`` False there).
 - Stage II window at each chunk start s = k·C, C = execute_steps·P: the fast samples
@@ -173,9 +174,10 @@ def load(path: str | Path, task: str, strict: bool = False,
 
 
 def observation(arrays: dict[str, np.ndarray]) -> np.ndarray:
-    """(N, 3K + 18) the policy observation of every sample (module docstring)."""
+    """(N, 3K + 20) the policy observation of every sample (module docstring)."""
     x_slave = arrays["x_slave"]  # (N, 2, 9)
-    return np.concatenate([arrays["keypoints"], x_slave[:, 0], x_slave[:, 1]], axis=1)
+    return np.concatenate([arrays["keypoints"], x_slave[:, 0], x_slave[:, 1], arrays["gripper"]],
+                          axis=1)
 
 
 def action(arrays: dict[str, np.ndarray]) -> np.ndarray:
@@ -223,7 +225,7 @@ class _Windows(abc.ABC):
 class Stage1Windows(_Windows):
     """Stage I windows (obs history → pose chunk), one per `stride` fast samples of each episode.
 
-    Item: ``obs`` (n_obs, 3K+18), ``action`` (T_slow, 20), ``action_mask`` (T_slow,) bool,
+    Item: ``obs`` (n_obs, 3K+20), ``action`` (T_slow, 20), ``action_mask`` (T_slow,) bool,
     ``episode`` (position in `episodes`), ``t`` (start sample)."""
 
     def __init__(self, episodes: Sequence[Episode], n_obs: int = 1, horizon: int = HORIZON,
@@ -254,7 +256,7 @@ class Stage1Windows(_Windows):
 class Stage2Windows(_Windows):
     """Stage II windows: fast sequences of T_slow·P samples from each chunk start k·C.
 
-    Item: ``obs`` (n_obs, 3K+18) at the chunk start less the latency and ``pose0`` (18,) at the
+    Item: ``obs`` (n_obs, 3K+20) at the chunk start less the latency and ``pose0`` (18,) at the
     chunk start; over the window ``time`` (L,), each feedback field (L, 2, ...), ``x_reflex``
     (L, 2, 9) = `pose_target`, ``F_ref`` (L, 2, 3) = F_intent, ``K_label`` (L, 2, 3, 3),
     ``phase`` (L,), ``mask`` (L,) bool (False past the episode's end, where the last sample

@@ -1,10 +1,10 @@
 """Task conditioning shared by every task-conditioned backbone: one checkpoint covers all tasks.
 
-Observation: a task's observation is ``[keypoints (3K), x_slave left (9), x_slave right (9)]``
-(dataset/loader.py); K differs per task. ``pad_observation`` zero-pads the keypoint part to
-``MAX_KEYPOINTS`` so every task gives an (OBS_DIM,) vector::
+Observation: a task's observation is ``[keypoints (3K), x_slave left (9), x_slave right (9),
+grasp status (2)]`` (dataset/loader.py); K differs per task. ``pad_observation`` zero-pads the
+keypoint part to ``MAX_KEYPOINTS`` so every task gives an (OBS_DIM,) vector::
 
-    [keypoints (3K), zeros (3·(MAX_KEYPOINTS − K)), x_slave left (9), x_slave right (9)]
+    [keypoints (3K), zeros (3·(MAX_KEYPOINTS − K)), x_slave left (9), x_slave right (9), grasp (2)]
 
 Task: an int64 index into ``TASK_NAMES`` (tasks/__init__.py's TASKS order, Flip Chip Box last),
 embedded by each backbone. A checkpoint records its ``task_names``; map names with ``task_index``.
@@ -19,13 +19,13 @@ import torch
 from torch import Tensor
 
 MAX_KEYPOINTS = 8
-PROPRIO_DIM = 18  # both arms' slave TCP pose, 9 each
-OBS_DIM = 3 * MAX_KEYPOINTS + PROPRIO_DIM  # 42
+PROPRIO_DIM = 20  # both arms' slave TCP pose (9 each), then their grasp status (1 each)
+OBS_DIM = 3 * MAX_KEYPOINTS + PROPRIO_DIM  # 44
 TASK_NAMES = ("plug_charger", "wipe_incline", "wipe_curve", "peel_note", "flip_chip_box")
 
 
 def num_keypoints(width: int) -> int:
-    """K of an unpadded observation of `width` = 3K + 18 (raises if no such K <= MAX_KEYPOINTS)."""
+    """K of an unpadded observation of `width` = 3K + 20 (raises if no such K <= MAX_KEYPOINTS)."""
     k, rest = divmod(int(width) - PROPRIO_DIM, 3)
     if width < PROPRIO_DIM or rest or k > MAX_KEYPOINTS:
         raise ValueError(f"observation width {width} is not 3K + {PROPRIO_DIM} with "
@@ -34,7 +34,7 @@ def num_keypoints(width: int) -> int:
 
 
 def pad_observation(obs):
-    """(..., 3K + 18) numpy array or tensor -> (..., OBS_DIM), keypoint part zero-padded."""
+    """(..., 3K + 20) numpy array or tensor -> (..., OBS_DIM), keypoint part zero-padded."""
     width = obs.shape[-1]
     k = num_keypoints(width)
     keypoints, proprio = obs[..., :3 * k], obs[..., 3 * k:]

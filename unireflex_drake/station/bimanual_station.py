@@ -23,6 +23,7 @@ from ..tasks import TaskLayout, make_task_layout
 from ..tasks.disturbance import DisturbanceConfig, ExternalPush
 from .arm_sensors import ArmSensors
 from .object_contact_forces import ObjectContactForces
+from .grasp_status import GraspStatus
 from .object_keypoints import ObjectKeypoints
 
 ARMS = ("left", "right")
@@ -99,6 +100,7 @@ class BimanualStation(Diagram):
         - keypoints
         - keypoints_true
         - observation
+        - grasp_status
         - body_poses
         - object_contact_forces
         - task_state (tasks with task physics only)
@@ -112,9 +114,11 @@ class BimanualStation(Diagram):
     connected (Drake ignores the actuation of a PD-controlled arm whose desired state is
     missing). Without it (the default) there is no ``desired_state`` port.
     ``{arm}.state`` is (14,) ``[q; v]``. Wrenches and TCP signals: see ``ArmSensors``.
-    ``observation`` = ``[keypoints (3K), left.tcp_pose (9), right.tcp_pose (9)]`` — what a
-    vision-only slow policy sees (no force). ``object_contact_forces`` (3·P) is the contact
-    force on A from B for each of the layout's ``contact_pairs`` (ground truth for success tests).
+    ``observation`` = ``[keypoints (3K), left.tcp_pose (9), right.tcp_pose (9), grasp_status
+    (2)]`` — what a vision-only slow policy sees (no force); ``grasp_status`` (2) is 1 per arm
+    (left, right) while its grasp is closed, as a gripper senses it. ``object_contact_forces``
+    (3·P) is the contact force on A from B for each of the layout's ``contact_pairs`` (ground
+    truth for success tests).
     ``disturbance_scale`` (1): the profile of the task's external push now (see
     ``tasks/disturbance.py``; `disturbance` = (its config, the drawn delay)).
 
@@ -188,10 +192,15 @@ class BimanualStation(Diagram):
         builder.Connect(noise.get_output_port(), noise_gain.get_input_port())
         builder.Connect(noise_gain.get_output_port(), noisy.get_input_port(1))
         builder.Connect(keypoints.get_output_port(), noisy.get_input_port(0))
-        observation = builder.AddNamedSystem("observation", Multiplexer([n_kp, 9, 9]))
+        held_at_start = [float(any(g.arm == arm and g.active_at_start for g in layout.grasps))
+                         for arm in ARMS]
+        self._grasp_status = builder.AddSystem(GraspStatus(held_at_start))
+        observation = builder.AddNamedSystem("observation", Multiplexer([n_kp, 9, 9, 2]))
         builder.Connect(noisy.get_output_port(), observation.get_input_port(0))
         builder.Connect(sensors["left"].GetOutputPort("tcp_pose"), observation.get_input_port(1))
         builder.Connect(sensors["right"].GetOutputPort("tcp_pose"), observation.get_input_port(2))
+        builder.Connect(self._grasp_status.get_output_port(), observation.get_input_port(3))
+        builder.ExportOutput(self._grasp_status.get_output_port(), "grasp_status")
         builder.ExportOutput(noisy.get_output_port(), "keypoints")
         builder.ExportOutput(keypoints.get_output_port(), "keypoints_true")
         builder.ExportOutput(observation.get_output_port(), "observation")
@@ -216,7 +225,7 @@ class BimanualStation(Diagram):
         builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
         builder.BuildInto(self)
         self.set_name("station")
-        self.observation_size = n_kp + 18
+        self.observation_size = n_kp + 20
 
     def _add_disturbance(self, builder, layout, cfg: DisturbanceConfig, delay: float,
                          contact_forces, applied):
@@ -286,12 +295,28 @@ class BimanualStation(Diagram):
         if (arm, object_name) not in self._grasp_ids:
             raise KeyError(f"no grasp of {object_name!r} by the {arm} arm; the layout has "
                            f"{sorted(self._grasp_ids)}")
+        plant_context = self._plant_context(context)
         self.plant.SetConstraintActiveStatus(
-            self._plant_context(context), self._grasp_ids[(arm, object_name)][0], bool(active))
+            plant_context, self._grasp_ids[(arm, object_name)][0], bool(active))
+        held = any(self.plant.GetConstraintActiveStatus(plant_context, constraint)
+                   for (a, _), (constraint, _) in self._grasp_ids.items() if a == arm)
+        self._grasp_status.set_held(self._grasp_status.GetMyMutableContextFromRoot(context),
+                                   ARMS.index(arm), held)
 
     def is_grasped(self, context, arm: str, object_name: str) -> bool:
         return self.plant.GetConstraintActiveStatus(
             self._plant_context(context), self._grasp_ids[(arm, object_name)][0])
+
+    def load_setting(self, arm: str) -> tuple[float, np.ndarray] | None:
+        """(mass [kg], centre of mass in the TCP frame [m]) of what `arm` holds from the start,
+        or None: the arm's load setting (a Franka's ``setLoad``), which every controller of the
+        arm — the teleoperation slave and the VIC alike — adds to its gravity compensation. An
+        object grasped later is not in it."""
+        for g in self.layout.grasps:
+            if g.arm == arm and g.active_at_start:
+                body = self.plant.GetBodyByName(g.object_name)
+                return body.default_mass(), g.X_TcpObject @ body.default_com()
+        return None
 
 
 def MakeBimanualStation(scenario, joint_pd: bool = False) -> BimanualStation:

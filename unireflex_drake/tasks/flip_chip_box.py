@@ -24,8 +24,13 @@ from .layout import FreeObject, GraspSpec, Keypoint, TaskLayout, uniform_in
 from .wiping import TOOL_DOWN, frame_from_points
 
 BOX, STOP = "box", "stop"
-# The fingertip pushes with the TCP's z axis along +x_S and its x axis up: RotY(π/2)·RotZ(π).
-TOOL_FORWARD = RotationMatrix.MakeYRotation(np.pi / 2) @ RotationMatrix.MakeZRotation(np.pi)
+# The fingertip pushes with the TCP's z axis along +x_S, its x axis up but rolled −30° about the
+# tool axis: RotY(π/2)·RotZ(π − π/6). At a roll of exactly π the Panda's wrist (joint 7) runs
+# into its +2.90 rad limit at the end of the reach and the slave jerks (up to 5.5 rad/s); rolled,
+# the 2 × 6 cm fingertip pushes at 30° from level and reaches 2.4 cm below the TCP, hence a push
+# height of at least 65 % of the 4 cm box.
+TOOL_FORWARD = (RotationMatrix.MakeYRotation(np.pi / 2)
+                @ RotationMatrix.MakeZRotation(np.pi - np.pi / 6))
 
 
 @dataclass
@@ -57,12 +62,13 @@ class FlipChipBoxConfig:
     # box height; each uniform in [min, max].
     speed_range: list[float] = field(default_factory=lambda: [0.8, 1.25])
     push_lead_range: list[float] = field(default_factory=lambda: [0.004, 0.008])
-    push_height_range: list[float] = field(default_factory=lambda: [0.55, 0.7])
+    # (≥ 65 %: the rolled fingertip reaches 2.4 cm below the TCP, see TOOL_FORWARD)
+    push_height_range: list[float] = field(default_factory=lambda: [0.65, 0.8])
     # Segment durations at speed 1 [s], and the angle the master pivots the box to [deg]: past
     # 90°, so that the box ends leaning on the wall (at 90° + asin((wall_gap − height)/length)).
     durations: dict[str, float] = field(default_factory=lambda: {
-        "settle": 0.3, "reach": 1.5, "approach": 0.6, "push": 1.5, "dwell": 0.3,
-        "pivot": 2.5, "retreat": 1.0, "rest": 0.6})
+        "settle": 0.3, "reach": 2.0, "approach": 0.6, "push": 1.5, "dwell": 0.3,
+        "pivot": 2.5, "retreat": 1.0, "rest": 1.0})
     pivot_angle_deg: float = 92.0
     # Phase I: the box at the stop (contact force ≥ this [N]) while still flat (tilt ≤ this
     # [deg]). Phase II: at the end, tilt ≥ upright_deg and every box keypoint slower than

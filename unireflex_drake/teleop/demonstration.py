@@ -140,7 +140,7 @@ def run_task_demonstration(scenario, progress: bool = True) -> Demonstration:
         builder.Connect(builder.AddNamedSystem(f"{arm}_master", source).get_output_port(),
                         station.GetInputPort(f"{arm}.desired_state"))
         control_plants.append(make_arm_control_plant(arm_base_pose(station_cfg, arm),
-                                                     payload=_held_at_start(station, arm))[0])
+                                                     payload=station.load_setting(arm))[0])
         gravity = builder.AddNamedSystem(f"{arm}_gravity_compensation", InverseDynamics(
             control_plants[-1], InverseDynamics.InverseDynamicsMode.kGravityCompensation))
         builder.Connect(station.GetOutputPort(f"{arm}.state"), gravity.get_input_port(0))
@@ -178,16 +178,6 @@ def run_task_demonstration(scenario, progress: bool = True) -> Demonstration:
     bar.close()
     return _assemble(scenario, station, script, masters, q_master, logs, context, changes,
                      kinematics)
-
-
-def _held_at_start(station, arm: str) -> tuple[float, np.ndarray] | None:
-    """(mass, centre of mass in the TCP frame) of what `arm` holds from the start, if anything:
-    the slave's load setting (an object grasped later is not compensated)."""
-    for g in station.layout.grasps:
-        if g.arm == arm and g.active_at_start:
-            body = station.plant.GetBodyByName(g.object_name)
-            return body.default_mass(), g.X_TcpObject @ body.default_com()
-    return None
 
 
 def _assemble(scenario, station, script, masters, q_master, logs, context, changes,
