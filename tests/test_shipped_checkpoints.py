@@ -56,8 +56,9 @@ def test_trained_policies_start_where_the_demonstrations_start(kind, first_obser
         actions, z = model.sample_chunk(padded, torch.Generator().manual_seed(0), task=task)
         first = actions[0, 0].numpy()
         assert np.all(np.isfinite(first)) and z.shape == (1, model.horizon, model.latent_dim)
-        for arm, (pose, tcp) in {"left": (slice(0, 3), obs[-18:-15]),
-                                 "right": (slice(10, 13), obs[-9:-6])}.items():
+        # the observation ends [left TCP pose (9), right TCP pose (9), grasp status (2)]
+        for arm, (pose, tcp) in {"left": (slice(0, 3), obs[-20:-17]),
+                                 "right": (slice(10, 13), obs[-11:-8])}.items():
             error = np.linalg.norm(first[pose] - tcp)
             assert error < 0.03, f"{kind} {task}: first {arm} target {error * 100:.1f} cm off"
         if left_holds:
@@ -87,7 +88,7 @@ def test_reflex_belongs_to_its_backbone_and_holds_still_at_rest(kind, first_obse
     for task, (obs, _) in first_observations.items():
         padded = torch.as_tensor(pad_observation(obs), dtype=torch.float32)[None]
         _, z = backbone.sample_chunk(padded, torch.Generator().manual_seed(0), task=task)
-        pose = torch.as_tensor(obs[-18:], dtype=torch.float32)[None]  # both TCP poses
+        pose = torch.as_tensor(obs[-20:-2], dtype=torch.float32)[None]  # both TCP poses
         feedback = torch.cat([torch.zeros(1, 12), pose, torch.zeros(1, 12)], dim=1)
         with torch.no_grad():
             out = reflex.forward_sequence(z, pose, feedback[:, None].repeat(1, 5, 1))[0, -1]

@@ -82,7 +82,8 @@ def test_windows_layout_split_and_length(episodes, windows):
     assert np.allclose(windows.target[w, :, right["Phi_K"]], phi_label(a["K_label"][s:s + n, 1]))
     assert np.allclose(windows.pose0[w], a["x_slave"][s].ravel())
     # The observation is the one 0.1 s (the latency) before the chunk start, padded.
-    assert np.allclose(windows.obs[w, -18:], np.concatenate(a["x_slave"][max(s - 10, 0)]))
+    assert np.allclose(windows.obs[w, -20:-2], np.concatenate(a["x_slave"][max(s - 10, 0)]))
+    assert np.array_equal(windows.obs[w, -2:], a["gripper"][max(s - 10, 0)])  # grasp status
     # Whole episodes per split, every split used per task.
     by_episode = {}
     for name, split in zip(windows.episode, windows.split):
