@@ -38,8 +38,9 @@ def main(argv=None):
     existing = [str(checkpoint_path(k)) for k in args.kinds if checkpoint_path(k).exists()]
     if existing and not args.overwrite:
         parser.error(f"{existing} exist; pass --overwrite to replace them")
-    for task in [] if args.no_collect else TASKS:  # 1. the demonstrations
-        collect(task, args.data, episodes=args.episodes, workers=args.workers)
+    if not args.no_collect:  # 1. the demonstrations
+        for task in TASKS:
+            collect(task, args.data, episodes=args.episodes, workers=args.workers)
     torch.set_num_threads(args.workers)
     for kind in args.kinds:  # 2.–3. Stage I, one checkpoint per kind
         out = HERE / f"{kind}.training.safetensors"  # the training state sits beside it

@@ -192,9 +192,8 @@ class BimanualStation(Diagram):
         builder.Connect(noise.get_output_port(), noise_gain.get_input_port())
         builder.Connect(noise_gain.get_output_port(), noisy.get_input_port(1))
         builder.Connect(keypoints.get_output_port(), noisy.get_input_port(0))
-        held_at_start = [float(any(g.arm == arm and g.active_at_start for g in layout.grasps))
-                         for arm in ARMS]
-        self._grasp_status = builder.AddSystem(GraspStatus(held_at_start))
+        self._grasp_status = builder.AddSystem(GraspStatus(
+            [float(self._grasp_at_start(arm) is not None) for arm in ARMS]))
         observation = builder.AddNamedSystem("observation", Multiplexer([n_kp, 9, 9, 2]))
         builder.Connect(noisy.get_output_port(), observation.get_input_port(0))
         builder.Connect(sensors["left"].GetOutputPort("tcp_pose"), observation.get_input_port(1))
@@ -225,7 +224,7 @@ class BimanualStation(Diagram):
         builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
         builder.BuildInto(self)
         self.set_name("station")
-        self.observation_size = n_kp + 20
+        self.observation_size = observation.get_output_port().size()
 
     def _add_disturbance(self, builder, layout, cfg: DisturbanceConfig, delay: float,
                          contact_forces, applied):
@@ -312,11 +311,15 @@ class BimanualStation(Diagram):
         or None: the arm's load setting (a Franka's ``setLoad``), which every controller of the
         arm — the teleoperation slave and the VIC alike — adds to its gravity compensation. An
         object grasped later is not in it."""
-        for g in self.layout.grasps:
-            if g.arm == arm and g.active_at_start:
-                body = self.plant.GetBodyByName(g.object_name)
-                return body.default_mass(), g.X_TcpObject @ body.default_com()
-        return None
+        g = self._grasp_at_start(arm)
+        if g is None:
+            return None
+        body = self.plant.GetBodyByName(g.object_name)
+        return body.default_mass(), g.X_TcpObject @ body.default_com()
+
+    def _grasp_at_start(self, arm: str):
+        """The layout's grasp that `arm` holds from the start (a GraspSpec), or None."""
+        return next((g for g in self.layout.grasps if g.arm == arm and g.active_at_start), None)
 
 
 def MakeBimanualStation(scenario, joint_pd: bool = False) -> BimanualStation:
