@@ -41,6 +41,8 @@ def test_malformed_yaml_and_wrong_types(override, match):
     ("{duration: -1}", r"scenario\.duration must be > 0 s, got -1"),
     ("{controllers: {reflex: {period: -0.01}}}", r"controllers\.reflex needs period > 0.*-0\.01"),
     ("{controllers: {policy: {action_period: -0.1}}}", r"action_period > 0.*-0\.1"),
+    ("{controllers: {policy: {interpolation: spline}}}",
+     r"controllers\.policy\.interpolation = 'spline'; expected one of \('linear', 'hold'\)"),
     ("{controllers: {gate: {period: 0.0015, ramp_time: 0.2}}}",
      r"controllers\.gate\.period = 0\.0015 s is not a multiple of the plant step"),
     ("{controllers: {reflex: {period: 0.0105}}}",

@@ -1,4 +1,5 @@
-"""ChunkPolicy: chunk timing (period, latency L, hold), ports, reproducible sampling, errors."""
+"""ChunkPolicy: chunk timing (period, latency L, hold), the pose targets' path between actions,
+ports, reproducible sampling, errors."""
 
 import math
 
@@ -8,7 +9,12 @@ import torch
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
-from unireflex_drake.networks import ACTION_DIM, LEFT_GRIPPER, LEFT_POSE, RIGHT_POSE, MlpChunkBackbone
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.primitives import ConstantVectorSource
+
+from unireflex_drake.networks import (ACTION_DIM, LEFT_GRIPPER, LEFT_POSE, RIGHT_GRIPPER, RIGHT_POSE,
+                                      MlpChunkBackbone)
+from unireflex_drake.pose import pose_from_transform, rotation_from_6d
 from unireflex_drake.systems.chunk_policy import ChunkPolicy
 
 T, H = 8, 3
@@ -46,8 +52,10 @@ class Clock(LeafSystem):
 
 
 def build(latency, execute_steps=4, seed=0):
+    """ClockBackbone's poses are not rotations: the timing tests hold each action."""
     builder = DiagramBuilder()
-    policy = builder.AddSystem(ChunkPolicy(ClockBackbone(), 0.1, execute_steps, latency, seed))
+    policy = builder.AddSystem(ChunkPolicy(ClockBackbone(), 0.1, execute_steps, latency, seed,
+                                           interpolation="hold"))
     clock = builder.AddSystem(Clock())
     builder.Connect(clock.get_output_port(), policy.GetInputPort("observation"))
     diagram = builder.Build()
@@ -104,6 +112,69 @@ def test_hold_last_action_when_the_chunk_runs_out():
     y = read(policy, ctx)
     assert y["chunk_count"][0] == 1 and y["step_in_chunk"][0] == T - 1
     assert y["left.pose_target"][1] == T - 1
+
+
+class TurningBackbone:
+    """Action i: the left TCP at x = 0.01·i turned 0.3·i rad about z, the right turned −0.2·i
+    about x; gripper targets i and −i."""
+
+    obs_dim, action_dim, horizon, latent_dim = 1, ACTION_DIM, T, H
+    dtype = torch.float64
+
+    def sample_chunk(self, obs, generator, task=None):
+        a = torch.zeros(1, T, ACTION_DIM, dtype=obs.dtype)
+        for i in range(T):
+            a[0, i, LEFT_POSE] = torch.tensor(turning_pose("left", i))
+            a[0, i, RIGHT_POSE] = torch.tensor(turning_pose("right", i))
+            a[0, i, LEFT_GRIPPER], a[0, i, RIGHT_GRIPPER] = float(i), -float(i)
+        return a, torch.zeros(1, T, H, dtype=obs.dtype)
+
+
+def turning_pose(arm: str, steps: float) -> np.ndarray:
+    """TurningBackbone's pose after `steps` (fractional: on the uniform path between actions)."""
+    if arm == "left":
+        return pose_from_transform(RigidTransform(RotationMatrix.MakeZRotation(0.3 * steps),
+                                                  [0.01 * steps, 0.0, 0.5]))
+    return pose_from_transform(RigidTransform(RotationMatrix.MakeXRotation(-0.2 * steps),
+                                              [0.0, -0.3, 0.4]))
+
+
+@pytest.mark.parametrize("interpolation", ["linear", "hold"])
+def test_pose_targets_run_through_the_chunks_waypoints(interpolation):
+    """Linear: at t_active + (k + s)·period the target is the uniform path's point k + s (the
+    position on the line, the rotation turned at a constant rate); the gripper holds action k.
+    Hold: every target is action k. Chunk 1 starts at P + L = 0.5 s, chunk 0's last action is
+    never reached (k ≤ 4)."""
+    builder = DiagramBuilder()
+    policy = builder.AddSystem(ChunkPolicy(TurningBackbone(), 0.1, 4, 0.1, interpolation=interpolation))
+    source = builder.AddSystem(ConstantVectorSource([0.0]))
+    builder.Connect(source.get_output_port(), policy.GetInputPort("observation"))
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    ctx = diagram.GetSubsystemContext(policy, sim.get_context())
+    for t_active, t_next in ((0.0, 0.5), (0.5, 0.9)):
+        for periods in np.arange(0.0, (t_next - t_active) / 0.1 - 1e-9, 0.125):
+            sim.AdvanceTo(t_active + periods * 0.1 + (1e-6 if t_active > 0 else 0.0))
+            k = int(np.floor(periods + 1e-6))
+            steps = periods if interpolation == "linear" else k
+            for arm in ("left", "right"):
+                target = policy.GetOutputPort(f"{arm}.pose_target").Eval(ctx)
+                expected = turning_pose(arm, steps)
+                np.testing.assert_allclose(target[:3], expected[:3], atol=1e-5)  # the 1 µs nudge
+                np.testing.assert_allclose(rotation_from_6d(target[3:]), rotation_from_6d(expected[3:]),
+                                           atol=1e-4)
+            assert policy.GetOutputPort("left.gripper_target").Eval(ctx)[0] == k
+            assert policy.GetOutputPort("right.gripper_target").Eval(ctx)[0] == -k
+
+
+def test_linear_interpolation_refuses_a_degenerate_rotation():
+    policy = ChunkPolicy(ClockBackbone())  # its poses' 6-D rotations are all zero
+    ctx = policy.CreateDefaultContext()
+    policy.GetInputPort("observation").FixValue(ctx, [0.0, 0.0])
+    with pytest.raises(RuntimeError, match="degenerate left rotation at step 0 of chunk 0 .*'hold'"):
+        Simulator(policy, ctx).Initialize()
+    with pytest.raises(ValueError, match=r"interpolation must be one of \('linear', 'hold'\), got 'cubic'"):
+        ChunkPolicy(ClockBackbone(), interpolation="cubic")
 
 
 def test_sampling_is_reproducible_from_seed_and_chunk_index():

@@ -108,9 +108,11 @@ def test_a_multi_task_backbone_gets_the_padded_observation_its_task_and_its_chun
     np.testing.assert_array_equal(fed, pad_observation(raw))
     assert policy._task.tolist() == [task_index("flip_chip_box", backbone.task_names)]
     assert policy.chunk_period == pytest.approx(16 * 0.1)  # the world model's long chunks
-    fixed = load_scenario("flip_chip_box_demo", override="{controllers: {policy: {execute_steps: 4}}}")
-    assert MakeUniReflexDiagram(fixed, backbone, None).GetSubsystemByName(
-        "chunk_policy").chunk_period == pytest.approx(0.4)
+    assert policy.interpolation == "linear"
+    fixed = load_scenario("flip_chip_box_demo", override="{controllers: {policy: "
+                                                          "{execute_steps: 4, interpolation: hold}}}")
+    fixed_policy = MakeUniReflexDiagram(fixed, backbone, None).GetSubsystemByName("chunk_policy")
+    assert fixed_policy.chunk_period == pytest.approx(0.4) and fixed_policy.interpolation == "hold"
 
 
 def test_without_a_reflex_the_vics_hold_fixed_impedance_on_the_chunk():

@@ -105,3 +105,15 @@ def test_the_full_unireflex_diagram_runs_with_a_shipped_reflex():
     diagram = MakeUniReflexDiagram(scenario, backbone, load_reflex(reflex_checkpoint_path("dp"), backbone))
     log = run_episode(diagram, 0.3, ("right.wrench",), seed=scenario.seed)
     assert log.status == "ok" and np.isfinite(log.arrays["right.wrench"]).all()
+
+
+def test_regenerates_steps_are_given_for_every_kind_or_per_kind():
+    from unireflex_drake.checkpoints import regenerate
+
+    parser = regenerate.argparse.ArgumentParser()
+    kinds = ["dp", "flow", "wam"]
+    assert regenerate._steps_per_kind(parser, ["12000", "dp=24000"], kinds) == {
+        "dp": 24000, "flow": 12000, "wam": 12000}
+    for tokens in (["dp=5"], ["12000", "vae=3"], ["12000", "dp=-1"], ["many"]):
+        with pytest.raises(SystemExit):
+            regenerate._steps_per_kind(parser, tokens, kinds)

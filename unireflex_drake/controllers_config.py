@@ -4,6 +4,7 @@
 from dataclasses import dataclass, field
 from typing import Optional
 
+from .systems.chunk_policy import INTERPOLATIONS
 from .systems.contact_gate import ContactGateParams
 from .systems.energy_tank import EnergyTankConfig
 from .systems.safety_limits import SafetyLimits
@@ -25,8 +26,15 @@ class ChunkPolicyConfig:
     execute_steps: Optional[int] = None
     # Inference latency L: a chunk sampled at t takes effect at t + L [s].
     latency: float = 0.1
+    # How the pose targets go from one action to the next: "linear" runs through the chunk's
+    # waypoints (slerp for the rotation), as the demonstrations' master moved; "hold" steps to
+    # each action at its start (a zero-order hold).
+    interpolation: str = "linear"
 
     def __post_init__(self):
+        if self.interpolation not in INTERPOLATIONS:
+            raise ValueError(f"controllers.policy.interpolation = {self.interpolation!r}; "
+                             f"expected one of {INTERPOLATIONS}")
         if not self.action_period > 0 or self.latency < 0 or (
                 self.execute_steps is not None and self.execute_steps < 1):
             raise ValueError(

@@ -145,11 +145,12 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None)
     # 1. The slow policy sees the noisy keypoints and the TCP poses, never force.
     policy_args = (backbone, controllers.policy.action_period, execute_steps,
                    controllers.policy.latency)
+    policy_kwargs = dict(seed=scenario.seed, task=_task_of(scenario, backbone),
+                         interpolation=controllers.policy.interpolation)
     if faults.policy_overrun.mode != "none":
-        policy = OverrunChunkPolicy(*policy_args, seed=scenario.seed,
-                                    task=_task_of(scenario, backbone), config=faults.policy_overrun)
+        policy = OverrunChunkPolicy(*policy_args, **policy_kwargs, config=faults.policy_overrun)
     else:
-        policy = ChunkPolicy(*policy_args, seed=scenario.seed, task=_task_of(scenario, backbone))
+        policy = ChunkPolicy(*policy_args, **policy_kwargs)
     builder.AddNamedSystem("chunk_policy", policy)
     builder.Connect(observation, policy.GetInputPort("observation"))
     if faults.policy_overrun.mode != "none":

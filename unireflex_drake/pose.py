@@ -62,6 +62,31 @@ def _axis_angle(R) -> list[float]:
     return [scale * (r21 - r12), scale * (r02 - r20), scale * (r10 - r01)]
 
 
+def interpolate_pose(a: np.ndarray, b: np.ndarray, s: float) -> np.ndarray:
+    """(9,) pose the fraction s ∈ [0, 1] of the way from pose `a` to pose `b`: the position on
+    the line, the rotation on the geodesic (slerp, R_a·exp(s·log(R_aᵀ R_b))), so s = 0 gives a's
+    rotation re-orthonormalised and s = 1 b's. Rotations within 1e-6 rad of half a turn apart
+    (no unique geodesic) keep a's. Raises ValueError on a degenerate 6-D rotation."""
+    xa, ya, za = _gram_schmidt(a[ROTATION_6D])
+    Ra_T_Rb = [[u[0] * v[0] + u[1] * v[1] + u[2] * v[2] for v in _gram_schmidt(b[ROTATION_6D])]
+               for u in (xa, ya, za)]  # (R_aᵀ R_b)_ij = column i of R_a · column j of R_b
+    w0, w1, w2 = _axis_angle(Ra_T_Rb)
+    angle = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    s = float(s)
+    if angle < 1e-12 or angle > math.pi - 1e-6:
+        c, sn, u0, u1, u2, k = 1.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    else:
+        u0, u1, u2 = w0 / angle, w1 / angle, w2 / angle
+        c, sn = math.cos(s * angle), math.sin(s * angle)
+        k = 1.0 - c
+    # The first two columns of exp(s·ω) by Rodrigues' formula, then R_a times each.
+    e_x = (c + k * u0 * u0, k * u0 * u1 + sn * u2, k * u0 * u2 - sn * u1)
+    e_y = (k * u0 * u1 - sn * u2, c + k * u1 * u1, k * u1 * u2 + sn * u0)
+    pa, pb = np.asarray(a[POSITION], float).tolist(), np.asarray(b[POSITION], float).tolist()
+    return np.array([pa[i] + s * (pb[i] - pa[i]) for i in range(3)]
+                    + [xa[i] * e[0] + ya[i] * e[1] + za[i] * e[2] for e in (e_x, e_y) for i in range(3)])
+
+
 def rotation_from_6d(r6d: np.ndarray) -> np.ndarray:
     """(3, 3) rotation matrix from a 6-D rotation by Gram-Schmidt; raises on degenerate input."""
     return np.array(_gram_schmidt(r6d)).T

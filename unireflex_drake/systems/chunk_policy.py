@@ -10,6 +10,9 @@ from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
 from unireflex_drake.networks.chunk_backbone import (
     ACTION_DIM, LEFT_GRIPPER, LEFT_POSE, RIGHT_GRIPPER, RIGHT_POSE, ChunkBackbone)
+from unireflex_drake.pose import interpolate_pose, rotation_from_6d
+
+INTERPOLATIONS = ("linear", "hold")
 
 _EPS = 1e-9  # guards floor() against round-off when t - t_active is a whole number of periods
 _T_ACTIVE, _CHUNK_COUNT, _SAMPLES = 0, 1, 2  # entries of the "meta" discrete state group
@@ -59,10 +62,15 @@ class ChunkPolicy(LeafSystem):
     - L == 0: the sampling event writes straight into the active slot. (Drake's events at one time
       all read the pre-update state, so a separate promotion at k·P would only see the pending
       chunk one period later.)
-    - the applied action is index floor((t − t_active)/action_period + 1e-9): counted from the
-      activation, so no action is skipped for the latency. It is held at T_slow − 1 when the chunk
-      runs out, which only the first chunk can do (active for P + L) when
+    - the applied action is index k = floor((t − t_active)/action_period + 1e-9): counted from
+      the activation, so no action is skipped for the latency. It is held at T_slow − 1 when the
+      chunk runs out, which only the first chunk can do (active for P + L) when
       execute_steps + L/action_period > T_slow.
+    - ``interpolation="linear"`` (default): the pose targets run through the chunk's waypoints,
+      from action k at t_active + k·action_period to action k + 1 one period later (position on
+      the line, rotation by slerp), as the demonstrations' continuous master did; the gripper
+      targets hold action k. ``"hold"``: every target holds action k (a zero-order hold, which
+      steps the pose target at each action). Linear needs valid 6-D rotations in every action.
 
     Before initialization every output is zero and chunk_count is 0. The backbone is put in eval
     mode and called under ``torch.inference_mode`` with a (1, obs_dim) tensor of ``backbone.dtype``
@@ -71,7 +79,8 @@ class ChunkPolicy(LeafSystem):
     """
 
     def __init__(self, backbone: ChunkBackbone, action_period: float = 0.1, execute_steps: int = 8,
-                 latency: float = 0.1, seed: int = 0, task: int | None = None):
+                 latency: float = 0.1, seed: int = 0, task: int | None = None,
+                 interpolation: str = "linear"):
         super().__init__()
         if not isinstance(backbone, ChunkBackbone):
             raise TypeError(f"backbone {type(backbone).__name__} does not satisfy ChunkBackbone")
@@ -86,6 +95,8 @@ class ChunkPolicy(LeafSystem):
         if not (np.isfinite(latency) and 0 <= latency < chunk_period):
             raise ValueError(f"latency must be in [0, chunk period = execute_steps·action_period = "
                              f"{chunk_period:g}), got {latency}")
+        if interpolation not in INTERPOLATIONS:
+            raise ValueError(f"interpolation must be one of {INTERPOLATIONS}, got {interpolation!r}")
         self.set_name("chunk_policy")
         if isinstance(backbone, torch.nn.Module):
             backbone.eval()
@@ -93,6 +104,7 @@ class ChunkPolicy(LeafSystem):
         self._T, self._A, self._H, self._obs_dim = T, A, H, int(backbone.obs_dim)
         self._dtype = _torch_dtype(backbone)
         self._action_period, self._latency, self._seed = float(action_period), float(latency), int(seed)
+        self.interpolation = interpolation  # "linear" or "hold" (class docstring)
         self._task = None if task is None else torch.tensor([int(task)])  # (1,) int64
         self.chunk_period = chunk_period
 
@@ -107,9 +119,11 @@ class ChunkPolicy(LeafSystem):
                    self.discrete_state_ticket(self._meta)}
         for name, sl in [("left.pose_target", LEFT_POSE), ("left.gripper_target", LEFT_GRIPPER),
                          ("right.pose_target", RIGHT_POSE), ("right.gripper_target", RIGHT_GRIPPER)]:
-            self.DeclareVectorOutputPort(name, sl.stop - sl.start,
-                                         lambda c, out, sl=sl: out.SetFromVector(self._action(c)[sl]),
-                                         tickets)
+            if name.endswith("pose_target"):
+                calc = lambda c, out, sl=sl: out.SetFromVector(self._pose(c, sl))
+            else:
+                calc = lambda c, out, sl=sl: out.SetFromVector(self._action(c)[sl])
+            self.DeclareVectorOutputPort(name, sl.stop - sl.start, calc, tickets)
         self.DeclareVectorOutputPort(
             "z", T * H, lambda c, out: out.SetFromVector(c.get_discrete_state(self._z_active).value()),
             {self.discrete_state_ticket(self._z_active)})
@@ -132,15 +146,34 @@ class ChunkPolicy(LeafSystem):
     # ---- outputs ------------------------------------------------------------------------------
     # These run at every plant step (the pose targets depend on time): Python scalars, no numpy
     # scalars (~12 instead of ~16 µs per pose target right after a plant step).
-    def _index(self, context: Context) -> int:
+    def _index_and_fraction(self, context: Context) -> tuple[int, float]:
+        """(k, s): the action k applied now and the fraction s ∈ [0, 1) of its period gone
+        (s = 0 while the last action is held)."""
         t_active = context.get_discrete_state(self._meta).GetAtIndex(_T_ACTIVE)
-        k = math.floor((context.get_time() - t_active) / self._action_period + _EPS)
-        return min(max(k, 0), self._T - 1)
+        periods = (context.get_time() - t_active) / self._action_period
+        k = math.floor(periods + _EPS)
+        if k >= self._T - 1:
+            return self._T - 1, 0.0
+        k = max(k, 0)
+        return k, min(max(periods - k, 0.0), 1.0)
+
+    def _index(self, context: Context) -> int:
+        return self._index_and_fraction(context)[0]
 
     def _action(self, context: Context) -> np.ndarray:
         """(A,) action of the active chunk applied now."""
         k = self._index(context)
         return context.get_discrete_state(self._active).value()[k * self._A:(k + 1) * self._A]
+
+    def _pose(self, context: Context, sl: slice) -> np.ndarray:
+        """(9,) pose target of the arm whose action slice is `sl`: action k, or with linear
+        interpolation the way from action k to k + 1."""
+        k, s = self._index_and_fraction(context)
+        chunk = context.get_discrete_state(self._active).value()
+        a = chunk[k * self._A + sl.start:k * self._A + sl.stop]
+        if s == 0.0 or self.interpolation == "hold":
+            return a
+        return interpolate_pose(a, chunk[(k + 1) * self._A + sl.start:(k + 1) * self._A + sl.stop], s)
 
     # ---- sampling -----------------------------------------------------------------------------
     def _sample(self, context: Context, index: int) -> tuple[np.ndarray, np.ndarray]:
@@ -164,7 +197,22 @@ class ChunkPolicy(LeafSystem):
             if not np.isfinite(x).all():
                 raise RuntimeError(f"backbone returned non-finite {name} for chunk {index} "
                                    f"(t={context.get_time()})")
+        if self.interpolation == "linear":
+            self._check_rotations(actions.reshape(self._T, self._A), index, context.get_time())
         return actions, z
+
+    def _check_rotations(self, actions: np.ndarray, index: int, t: float) -> None:
+        """Linear interpolation slerps between the actions' rotations: each must be valid."""
+        for arm, sl in (("left", LEFT_POSE), ("right", RIGHT_POSE)):
+            for step, pose in enumerate(actions[:, sl]):
+                try:
+                    rotation_from_6d(pose[3:])
+                except ValueError as error:
+                    raise RuntimeError(
+                        f"backbone returned a degenerate {arm} rotation at step {step} of chunk "
+                        f"{index} (t={t}): {error}; interpolation='linear' slerps between the "
+                        f"actions' rotations ('hold' passes them to the controller as they "
+                        f"are)") from None
 
     def _activate(self, context: Context, state: DiscreteValues, chunk: np.ndarray, z: np.ndarray):
         state.set_value(self._active, chunk)

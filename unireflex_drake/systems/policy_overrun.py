@@ -23,7 +23,7 @@ class OverrunChunkPolicy(ChunkPolicy):
     period (so the late chunk lands before the next is sampled)."""
 
     def __init__(self, backbone, action_period: float, execute_steps: int, latency: float,
-                 seed: int, task, config: PolicyOverrunConfig):
+                 seed: int, task, config: PolicyOverrunConfig, interpolation: str = "linear"):
         if config.mode not in ("late", "missing"):
             raise ValueError(f"faults.policy_overrun.mode = {config.mode!r}; expected 'late' or "
                              "'missing' for an OverrunChunkPolicy")
@@ -35,7 +35,8 @@ class OverrunChunkPolicy(ChunkPolicy):
             raise ValueError(f"faults.policy_overrun.delay = {config.delay} s: latency + delay = "
                              f"{latency + config.delay:g} s must stay below the chunk period "
                              f"{period:g} s")
-        super().__init__(backbone, action_period, execute_steps, latency, seed=seed, task=task)
+        super().__init__(backbone, action_period, execute_steps, latency, seed=seed, task=task,
+                         interpolation=interpolation)
         self._overrun = config
         self._log = self.DeclareDiscreteState(np.array([-1.0, -1.0]))
         self.DeclareVectorOutputPort(
