@@ -1,13 +1,16 @@
 """Closed-loop rollouts: the policy's gripper command closes and opens the grasp constraints."""
 
+import numpy as np
 import pytest
 import torch
+from pydrake.math import RigidTransform
 
 from unireflex_drake.diagram import MakeUniReflexDiagram, holding_networks
 from unireflex_drake.pose import pose_from_transform
-from unireflex_drake.rollout import run_rollout
+from unireflex_drake.rollout import grasp_pose_error, record_rollout, run_rollout
 from unireflex_drake.scenario import load_scenario
 from unireflex_drake.station.bimanual_station import MakeBimanualStation
+from unireflex_drake.systems.safety_limits import decode_status
 
 SMALL_REFLEX = "{controllers: {reflex: {hidden_dim: 32}}}"
 
@@ -35,6 +38,32 @@ def test_gripper_command_grasps_the_wiper_only_once_the_hand_is_there():
     assert station.is_grasped(context, "right", "wiper")
     [event] = [e for e in events if "right grasps wiper" in e]
     assert float(event.split()[0][2:]) > 0.3  # not at once: the hand had 15 cm to go
+
+
+def test_a_grasp_closed_off_the_grasp_pose_seats_the_object_without_yanking_the_arm():
+    """The hand stops 1 cm off the wiper's grasp pose (inside the tolerance; the offset a
+    π0-style policy's rollout grasped with) and closes: the wiper is seated in the hand (carried
+    the offset, no grasp-pose error left) and the arm's safe stop stays quiet. A weld closed on
+    the wiper where it lay pulled it the centimetre within a step and tripped torque_rate
+    (1.0e5 N·m/s > 1e3)."""
+    scenario = load_scenario("wipe_incline_demo", override=SMALL_REFLEX)
+    layout = MakeBimanualStation(scenario).layout
+    X_WO = layout.object("wiper").X_WO
+    X_grasp = X_WO @ layout.grasp("right", "wiper").X_TcpObject.inverse()
+    offset = X_WO.rotation() @ np.array([-0.009, -0.002, -0.0035])
+    diagram = holding_policy(scenario, RigidTransform(X_grasp.rotation(),
+                                                      X_grasp.translation() + offset), 1.0)
+    simulator, events, arrays = record_rollout(diagram, 2.5, ports=("right.safety_status",))
+    assert any("right grasps wiper" in e for e in events)
+    assert decode_status(arrays["right.safety_status"][-1]) is None, events
+    station, context = diagram.GetSubsystemByName("station"), simulator.get_context()
+    position_error, rotation_error = grasp_pose_error(station, context, "right", "wiper")
+    assert position_error < 1e-3 and rotation_error < 1e-2
+    plant = station.plant
+    X_WO_now = plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(context),
+                                         station.object_bodies["wiper"])
+    moved = X_WO_now.translation() - X_WO.translation()
+    assert np.linalg.norm(moved[:2] - offset[:2]) < 2e-3  # seated: carried beside, with the hand
 
 
 def test_gripper_release_opens_a_held_grasp():

@@ -81,6 +81,8 @@ def test_grasps_toggle_per_context_and_unknown_grasps_are_named(station):
     assert station.GetOutputPort("grasp_status").Eval(fresh)[1] == 0.0  # per Context
     with pytest.raises(KeyError, match="no grasp of 'board' by the right arm"):
         station.set_grasp(context, "right", "board", True)
+    with pytest.raises(KeyError, match="no grasp of 'board' by the right arm"):
+        station.seat_in_hand(context, "right", "board")
 
 
 def _hand_contact_force(station, context) -> np.ndarray:

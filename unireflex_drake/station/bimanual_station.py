@@ -124,7 +124,8 @@ class BimanualStation(Diagram):
 
     Grasps are SAP weld constraints (see ``models/hand.py``). A new Context has every
     constraint active: call ``initialize_grasps(context)`` before simulating, then
-    ``set_grasp`` to switch one at run time.
+    ``set_grasp`` to switch one at run time (``seat_in_hand`` first where the hand closes off
+    the exact grasp pose).
     """
 
     def __init__(self, config: StationConfig, layout: TaskLayout, joint_pd: bool = False,
@@ -148,12 +149,14 @@ class BimanualStation(Diagram):
         objects = {o.name: plant.GetBodyByName(o.name, parser.AddModelsFromString(o.sdf, "sdf")[0])
                    for o in layout.objects}
         self.object_bodies = objects
-        self._grasp_ids = {}
+        self._grasp_ids, self._X_HandObject = {}, {}
         X_HandTcp = RigidTransform([0.0, 0.0, TCP_OFFSET])
         for g in layout.grasps:
+            X_HandObject = X_HandTcp @ g.X_TcpObject
+            self._X_HandObject[(g.arm, g.object_name)] = X_HandObject
             self._grasp_ids[(g.arm, g.object_name)] = (plant.AddWeldConstraint(
-                self.hand_bodies[g.arm], X_HandTcp @ g.X_TcpObject, objects[g.object_name],
-                RigidTransform()), g.active_at_start)
+                self.hand_bodies[g.arm], X_HandObject, objects[g.object_name], RigidTransform()),
+                g.active_at_start)
         if joint_pd:
             self._set_pd_gains(config)
         plant.Finalize()
@@ -291,9 +294,7 @@ class BimanualStation(Diagram):
 
     def set_grasp(self, context, arm: str, object_name: str, active: bool):
         """Closes (True) or opens (False) `arm`'s grasp of `object_name` in this context."""
-        if (arm, object_name) not in self._grasp_ids:
-            raise KeyError(f"no grasp of {object_name!r} by the {arm} arm; the layout has "
-                           f"{sorted(self._grasp_ids)}")
+        self._check_grasp(arm, object_name)
         plant_context = self._plant_context(context)
         self.plant.SetConstraintActiveStatus(
             plant_context, self._grasp_ids[(arm, object_name)][0], bool(active))
@@ -301,6 +302,28 @@ class BimanualStation(Diagram):
                    for (a, _), (constraint, _) in self._grasp_ids.items() if a == arm)
         self._grasp_status.set_held(self._grasp_status.GetMyMutableContextFromRoot(context),
                                    ARMS.index(arm), held)
+
+    def seat_in_hand(self, context, arm: str, object_name: str):
+        """Puts `object_name` at its grasp pose in `arm`'s hand, moving with the hand: what the
+        fingers do as they close on an object that lies within the grasp tolerance. Call it just
+        before ``set_grasp(…, True)`` when the hand is not exactly at the grasp pose: the weld
+        alone would pull the object the whole residual (up to a centimetre) within a solver step
+        or two, and yank the arm with it (a torque-rate spike of ~1e5 N·m/s, which no gripper
+        makes and which trips the safe stop)."""
+        self._check_grasp(arm, object_name)
+        plant, plant_context = self.plant, self._plant_context(context)
+        hand, body = self.hand_bodies[arm], self.object_bodies[object_name]
+        X_WH = plant.EvalBodyPoseInWorld(plant_context, hand)
+        X_WO = X_WH @ self._X_HandObject[(arm, object_name)]
+        V_WO = plant.EvalBodySpatialVelocityInWorld(plant_context, hand).Shift(
+            X_WO.translation() - X_WH.translation())
+        plant.SetFreeBodyPose(plant_context, body, X_WO)
+        plant.SetFreeBodySpatialVelocity(plant_context, body, V_WO)
+
+    def _check_grasp(self, arm: str, object_name: str):
+        if (arm, object_name) not in self._grasp_ids:
+            raise KeyError(f"no grasp of {object_name!r} by the {arm} arm; the layout has "
+                           f"{sorted(self._grasp_ids)}")
 
     def is_grasped(self, context, arm: str, object_name: str) -> bool:
         return self.plant.GetConstraintActiveStatus(
