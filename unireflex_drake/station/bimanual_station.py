@@ -27,6 +27,7 @@ from .grasp_status import GraspStatus
 from .object_keypoints import ObjectKeypoints
 
 ARMS = ("left", "right")
+_X_HAND_TCP = RigidTransform([0.0, 0.0, TCP_OFFSET])  # X_HandTcp: the TCP in the hand body
 
 
 @dataclass
@@ -149,14 +150,11 @@ class BimanualStation(Diagram):
         objects = {o.name: plant.GetBodyByName(o.name, parser.AddModelsFromString(o.sdf, "sdf")[0])
                    for o in layout.objects}
         self.object_bodies = objects
-        self._grasp_ids, self._X_HandObject = {}, {}
-        X_HandTcp = RigidTransform([0.0, 0.0, TCP_OFFSET])
+        self._grasp_ids = {}
         for g in layout.grasps:
-            X_HandObject = X_HandTcp @ g.X_TcpObject
-            self._X_HandObject[(g.arm, g.object_name)] = X_HandObject
             self._grasp_ids[(g.arm, g.object_name)] = (plant.AddWeldConstraint(
-                self.hand_bodies[g.arm], X_HandObject, objects[g.object_name], RigidTransform()),
-                g.active_at_start)
+                self.hand_bodies[g.arm], _X_HAND_TCP @ g.X_TcpObject, objects[g.object_name],
+                RigidTransform()), g.active_at_start)
         if joint_pd:
             self._set_pd_gains(config)
         plant.Finalize()
@@ -294,7 +292,9 @@ class BimanualStation(Diagram):
 
     def set_grasp(self, context, arm: str, object_name: str, active: bool):
         """Closes (True) or opens (False) `arm`'s grasp of `object_name` in this context."""
-        self._check_grasp(arm, object_name)
+        if (arm, object_name) not in self._grasp_ids:
+            raise KeyError(f"no grasp of {object_name!r} by the {arm} arm; the layout has "
+                           f"{sorted(self._grasp_ids)}")
         plant_context = self._plant_context(context)
         self.plant.SetConstraintActiveStatus(
             plant_context, self._grasp_ids[(arm, object_name)][0], bool(active))
@@ -310,20 +310,15 @@ class BimanualStation(Diagram):
         alone would pull the object the whole residual (up to a centimetre) within a solver step
         or two, and yank the arm with it (a torque-rate spike of ~1e5 N·m/s, which no gripper
         makes and which trips the safe stop)."""
-        self._check_grasp(arm, object_name)
+        X_TcpObject = self.layout.grasp(arm, object_name).X_TcpObject  # KeyError names it
         plant, plant_context = self.plant, self._plant_context(context)
         hand, body = self.hand_bodies[arm], self.object_bodies[object_name]
         X_WH = plant.EvalBodyPoseInWorld(plant_context, hand)
-        X_WO = X_WH @ self._X_HandObject[(arm, object_name)]
+        X_WO = X_WH @ (_X_HAND_TCP @ X_TcpObject)  # the weld's frame on the hand
         V_WO = plant.EvalBodySpatialVelocityInWorld(plant_context, hand).Shift(
             X_WO.translation() - X_WH.translation())
         plant.SetFreeBodyPose(plant_context, body, X_WO)
         plant.SetFreeBodySpatialVelocity(plant_context, body, V_WO)
-
-    def _check_grasp(self, arm: str, object_name: str):
-        if (arm, object_name) not in self._grasp_ids:
-            raise KeyError(f"no grasp of {object_name!r} by the {arm} arm; the layout has "
-                           f"{sorted(self._grasp_ids)}")
 
     def is_grasped(self, context, arm: str, object_name: str) -> bool:
         return self.plant.GetConstraintActiveStatus(
