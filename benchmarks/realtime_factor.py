@@ -8,13 +8,19 @@ both gates and both VICs at every 1 ms plant step. The networks are untrained: t
 statistics are set to the contact operating point so that the arms stay in contact (this
 measures compute, not skill).
 
-    python benchmarks/realtime_factor.py [--duration 3] [--repeats 1]
+Each repeat runs both diagrams back to back (the machine's load changes both alike); the
+medians and their ratio are the result. Then one instrumented pass of the full diagram
+(``analysis.timing.record_timing`` / ``analysis.budget``: exclusive, overhead-corrected
+Python callback times) gives each block's cost per plant step.
+
+    python benchmarks/realtime_factor.py [--duration 3] [--repeats 3] [--no-budget]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -112,25 +118,55 @@ def realtime_factor(diagram, n, duration: float) -> tuple[float, float]:
     return duration / wall, float(np.mean(forces[len(forces) // 2:]))
 
 
+def block_costs(diagram, duration: float) -> tuple[dict[str, float], float]:
+    """({block: µs per plant step}, real-time factor of the instrumented pass's plain run)."""
+    from unireflex_drake.analysis.budget import compute_budget
+    from unireflex_drake.analysis.timing import record_timing
+
+    budget = compute_budget(record_timing(
+        diagram, duration,
+        prepare=lambda d, c: d.GetSubsystemByName("station").initialize_grasps(c)))
+    steps_per_s = 1.0 / budget.tick_period
+    return ({block: us / steps_per_s for block, us in budget.blocks.items()},
+            budget.real_time_factor)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=3.0, help="simulated seconds per run")
-    parser.add_argument("--repeats", type=int, default=1, help="runs of each; the best is kept")
+    parser.add_argument("--repeats", type=int, default=3, help="runs of each (the median is kept)")
+    parser.add_argument("--no-budget", action="store_true", help="skip the per-block costs")
     args = parser.parse_args()
     torch.set_num_threads(1)
     scenario = load_scenario("wipe_incline_benchmark")
     full, n_params, n = unireflex_diagram(scenario)
     floor, _ = cpp_floor_diagram(scenario)
-    rtf_full = max(realtime_factor(full, n, args.duration) for _ in range(args.repeats))
-    rtf_floor = max(realtime_factor(floor, n, args.duration) for _ in range(args.repeats))
     print(f"backbone parameters: {n_params / 1e6:.2f} M; reflex hidden "
           f"{scenario.controllers.reflex.hidden_dim} at {1 / scenario.controllers.reflex.period:.0f} Hz;"
           f" plant step {scenario.station.time_step * 1e3:.1f} ms; {args.duration:.1f} sim s per run")
-    print(f"full UniReflex diagram:          {rtf_full[0]:.2f}x real time "
-          f"(mean normal force {rtf_full[1]:.1f} N)")
-    print(f"C++ JointStiffnessController:    {rtf_floor[0]:.2f}x real time "
-          f"(mean normal force {rtf_floor[1]:.1f} N)")
-    print(f"ratio full / C++ floor:          {rtf_full[0] / rtf_floor[0]:.2f}")
+    runs = {"full": [], "floor": [], "force": []}
+    for i in range(args.repeats):
+        rtf_full, force = realtime_factor(full, n, args.duration)
+        rtf_floor, floor_force = realtime_factor(floor, n, args.duration)
+        runs["full"].append(rtf_full)
+        runs["floor"].append(rtf_floor)
+        runs["force"].append((force, floor_force))
+        print(f"repeat {i + 1}: full UniReflex {rtf_full:.2f}x, C++ floor {rtf_floor:.2f}x real time,"
+              f" ratio {rtf_full / rtf_floor:.2f} (mean normal force {force:.1f} / {floor_force:.1f} N)")
+    full_rtf, floor_rtf = statistics.median(runs["full"]), statistics.median(runs["floor"])
+    print(f"full UniReflex diagram:          {full_rtf:.2f}x real time (median of {args.repeats})")
+    print(f"C++ JointStiffnessController:    {floor_rtf:.2f}x real time (median of {args.repeats})")
+    print(f"ratio full / C++ floor:          {full_rtf / floor_rtf:.2f}")
+    print(f"per plant step: full {1e3 / full_rtf:.0f} µs, floor {1e3 / floor_rtf:.0f} µs "
+          f"(scenario time step {scenario.station.time_step * 1e3:.0f} ms)")
+    if args.no_budget:
+        return
+    costs, rtf = block_costs(full, args.duration)
+    print(f"\nper-block cost of the full diagram, µs per plant step (instrumented pass; its plain "
+          f"run {rtf:.2f}x real time):")
+    for block, us in costs.items():
+        print(f"  {block:34s} {us:7.1f}")
+    print(f"  {'total':34s} {sum(costs.values()):7.1f}")
 
 
 if __name__ == "__main__":

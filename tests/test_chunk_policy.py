@@ -157,8 +157,10 @@ def test_pose_targets_run_through_the_chunks_waypoints(interpolation):
             sim.AdvanceTo(t_active + periods * 0.1 + (1e-6 if t_active > 0 else 0.0))
             k = int(np.floor(periods + 1e-6))
             steps = periods if interpolation == "linear" else k
-            for arm in ("left", "right"):
+            both = policy.GetOutputPort("pose_targets").Eval(ctx)  # what the diagram splits
+            for a, arm in enumerate(("left", "right")):
                 target = policy.GetOutputPort(f"{arm}.pose_target").Eval(ctx)
+                np.testing.assert_array_equal(both[9 * a:9 * a + 9], target)
                 expected = turning_pose(arm, steps)
                 np.testing.assert_allclose(target[:3], expected[:3], atol=1e-5)  # the 1 µs nudge
                 np.testing.assert_allclose(rotation_from_6d(target[3:]), rotation_from_6d(expected[3:]),
@@ -202,7 +204,8 @@ def test_ports_and_frozen_mlp_backbone_outputs():
     sizes = {policy.get_output_port(i).get_name(): policy.get_output_port(i).size()
              for i in range(policy.num_output_ports())}
     assert sizes == {"left.pose_target": 9, "left.gripper_target": 1, "right.pose_target": 9,
-                     "right.gripper_target": 1, "z": 16 * 256, "step_in_chunk": 1, "chunk_count": 1}
+                     "right.gripper_target": 1, "pose_targets": 18, "z": 16 * 256,
+                     "step_in_chunk": 1, "chunk_count": 1}
     assert policy.GetInputPort("observation").size() == 40
     assert not policy.HasAnyDirectFeedthrough()
     ctx = policy.CreateDefaultContext()

@@ -363,9 +363,9 @@ def test_inhibit_ramps_an_open_gate_down_and_keeps_it_shut():
 def test_hold_mode_counts_nonfinite_samples_and_keeps_the_state():
     gate = ContactGate(ContactGateParams(on_nonfinite_wrench="hold"))
     context, logs = step_gate(gate, wrenches_from_fz(np.full(400, 20.0)))
-    before = context.get_discrete_state_vector().value()[:4].copy()
+    before = context.get_discrete_state(0).value()[:4].copy()
     context, _ = step_gate(gate, wrenches_from_fz(np.full(30, np.nan)), context)
-    x = context.get_discrete_state_vector().value()
+    x = context.get_discrete_state(0).value()
     np.testing.assert_array_equal(x[:4], before)
     assert x[4] == 30 and x[5] == pytest.approx(0.399)  # step_gate resumes at the last time
 
@@ -439,8 +439,9 @@ def test_ports_names_sizes_and_name():
         ("gate", 1), ("in_contact", 1), ("filtered_force", 1)]
     assert not gate.HasAnyDirectFeedthrough()
     context = gate.CreateDefaultContext()
-    assert context.num_discrete_state_groups() == 1
-    assert context.get_discrete_state_vector().size() == STATE_SIZE == 6
+    assert context.num_discrete_state_groups() == 2  # the state, and g (a state output port)
+    assert context.get_discrete_state(0).size() == STATE_SIZE == 6
+    assert context.get_discrete_state(1).size() == 1
     assert gate.GetUniquePeriodicDiscreteUpdateAttribute().period_sec() == H
     assert ContactGate(ContactGateParams(period=0.002)).GetUniquePeriodicDiscreteUpdateAttribute(
         ).period_sec() == 0.002

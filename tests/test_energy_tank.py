@@ -20,18 +20,24 @@ X_BASE = RigidTransform([0.0, -0.35, 0.0])
 DT = 0.001
 
 
+def guarded(energy, k_prev, k_request, error, min_energy):
+    k, cost = guarded_stiffness(energy, np.array(k_prev), np.array(k_request), np.array(error),
+                                min_energy)
+    return k.tolist(), cost
+
+
 def test_drops_are_free_and_refill_the_tank():
-    k, cost = guarded_stiffness(0.0, [1000.0] * 3, [200.0] * 3, [0.1, 0.0, 0.0], 0.01)
+    k, cost = guarded(0.0, [1000.0] * 3, [200.0] * 3, [0.1, 0.0, 0.0], 0.01)
     assert k == [200.0] * 3 and cost == pytest.approx(-0.5 * 800.0 * 0.01)
 
 
 def test_rises_are_paid_and_scaled_to_what_the_tank_holds():
-    k, cost = guarded_stiffness(1.0, [100.0] * 3, [1100.0] * 3, [0.01, 0.0, 0.0], 0.0)
+    k, cost = guarded(1.0, [100.0] * 3, [1100.0] * 3, [0.01, 0.0, 0.0], 0.0)
     assert k == [1100.0] * 3 and cost == pytest.approx(0.5 * 1000.0 * 1e-4)  # affordable
-    k, cost = guarded_stiffness(0.02, [100.0] * 3, [1100.0] * 3, [0.01, 0.01, 0.0], 0.01)
+    k, cost = guarded(0.02, [100.0] * 3, [1100.0] * 3, [0.01, 0.01, 0.0], 0.01)
     assert cost == pytest.approx(0.01)  # exactly down to min_energy
     assert k == pytest.approx([100.0 + 1000.0 * 0.01 / 0.1] * 3)  # one factor for every rise
-    k, _ = guarded_stiffness(0.005, [100.0] * 3, [1100.0] * 3, [0.01, 0.0, 0.0], 0.01)
+    k, _ = guarded(0.005, [100.0] * 3, [1100.0] * 3, [0.01, 0.0, 0.0], 0.01)
     assert k[0] == 100.0  # below min_energy: no rise at all
 
 

@@ -1,4 +1,4 @@
-"""GateArming: the gate is held off at start-up, around gripper changes and on a safe stop."""
+"""Gate arming: the gate is held off at start-up, around grasp changes and on a safe stop."""
 
 import numpy as np
 import pytest
@@ -8,25 +8,22 @@ from pydrake.systems.primitives import TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
 from unireflex_drake.systems.contact_gate import ContactGate, ContactGateParams
-from unireflex_drake.systems.gate_arming import GateArming
 
 
 def _simulate(gripper_breaks, gripper_values, force, duration, stop_at=None, **params):
-    """Gripper command (ZOH), a constant wrist force, a safe stop from `stop_at`: g(t), inhibit(t)."""
+    """Grasp status (ZOH), a constant wrist force, a safe stop from `stop_at`: g(t), held off(t)."""
     p = ContactGateParams(**params)
     builder = DiagramBuilder()
-    arming = builder.AddSystem(GateArming(p))
-    gate = builder.AddSystem(ContactGate(p))
+    gate = builder.AddSystem(ContactGate(p, arming=True))
     grip = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(
         gripper_breaks, np.atleast_2d(gripper_values))))
     wrench = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(
         [0.0, duration + 1.0], np.array([[0, 0, 0, 0, 0, force]] * 2).T)))
     stop = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(
         [0.0, stop_at or duration + 1.0, duration + 2.0], np.array([[0.0, 1.0 if stop_at else 0.0, 1.0]]))))
-    builder.Connect(grip.get_output_port(), arming.GetInputPort("gripper_target"))
-    builder.Connect(stop.get_output_port(), arming.GetInputPort("safe_stop"))
+    builder.Connect(grip.get_output_port(), gate.GetInputPort("held"))
+    builder.Connect(stop.get_output_port(), gate.GetInputPort("inhibit"))
     builder.Connect(wrench.get_output_port(), gate.GetInputPort("wrench"))
-    builder.Connect(arming.GetOutputPort("inhibit"), gate.GetInputPort("inhibit"))
     diagram = builder.Build()
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
@@ -34,12 +31,12 @@ def _simulate(gripper_breaks, gripper_values, force, duration, stop_at=None, **p
     for t in times:
         simulator.AdvanceTo(t)
         g.append(gate.GetOutputPort("gate").Eval(gate.GetMyContextFromRoot(context))[0])
-        inhibit.append(arming.GetOutputPort("inhibit").Eval(arming.GetMyContextFromRoot(context))[0])
+        inhibit.append(gate.GetOutputPort("held_off").Eval(gate.GetMyContextFromRoot(context))[0])
     return times, np.array(g), np.array(inhibit)
 
 
 def test_start_up_and_grasp_changes_hold_the_gate_off():
-    # 20 N throughout; the gripper closes at 1.5 s and opens at 2.5 s.
+    # 20 N throughout; the grasp closes at 1.5 s and opens at 2.5 s.
     t, g, inhibit = _simulate([0.0, 1.5, 2.5, 10.0], [[0.0, 1.0, 0.0, 0.0]], 20.0, 3.5,
                               arm_after=1.0, grasp_settle=0.3)
     expected = (t < 1.0) | ((t >= 1.5) & (t < 1.8)) | ((t >= 2.5) & (t < 2.8))

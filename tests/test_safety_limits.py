@@ -21,7 +21,7 @@ from unireflex_drake.pose import pose_from_transform
 from unireflex_drake.systems.contact_gate import ContactGate, ContactGateParams
 from unireflex_drake.systems.safety_limits import LIMITS, SafetyLimits, decode_status
 from unireflex_drake.systems.variable_impedance_controller import (
-    C_K, VariableImpedanceController, VicParams)
+    COMMAND, VariableImpedanceController, VicParams)
 
 X_BASE = RigidTransform([0.0, -0.35, 0.0])
 DT = 0.001
@@ -181,7 +181,7 @@ def test_stiffness_request_above_the_bound_trips_and_is_clamped():
     context = run_fixed(vic, 0.01, g=1.0, Phi_K=[1.0, 0.0, 0.0])  # k_max = 1500 on x
     trip = trip_of(vic, context)
     assert (trip.limit, trip.index, trip.value, trip.threshold) == ("stiffness", 3, 1500.0, 1000.0)
-    assert vic.GetOutputPort("command").Eval(context)[C_K][3] == 1000.0
+    assert vic.GetOutputPort("command").Eval(context)[COMMAND.k][3] == 1000.0
 
 
 def test_damping_above_the_bound_trips():
@@ -286,7 +286,7 @@ def test_safe_stop_ramps_the_gate_to_zero_and_holds_the_pose():
     assert g[np.searchsorted(t, 0.39)] == 1.0  # Phase II before the trip
     assert np.all(g[t >= trip.time + gate_params.ramp_time + 2 * DT] == 0.0)  # ramped to 0 ...
     assert np.abs(np.diff(g)).max() <= gate_params.max_gate_step + 1e-12  # ... without a step
-    z = tcp_log.FindLog(context).data()[29]  # C_POSE: TCP z
+    z = tcp_log.FindLog(context).data()[COMMAND.offset("pose") + 2]  # TCP z
     z_trip = z[np.searchsorted(t, trip.time)]
     assert z[np.searchsorted(t, 0.39)] - z[0] > 0.03  # the reflex had lifted it
     assert np.abs(z[t > trip.time] - z_trip).max() < 0.01  # held where it was at the trip

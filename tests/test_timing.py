@@ -322,7 +322,7 @@ def test_unireflex_timing_cli_recovers_the_schedule_and_latency_chain(tmp_path, 
 
     budget = report["budget"]
     blocks = budget["blocks_us_per_sim_s"]
-    assert {"left_vic", "right_vic", "gru_reflex", "chunk_policy", "left_gate",
+    assert {"left_vic::law", "right_vic::law", "gru_reflex", "chunk_policy", "left_gate",
             "station (C++ and framework)"} <= set(blocks)
     assert {r["period"] for r in budget["rates"]} >= {0.001, 0.01, 0.02}
     assert budget["deadlines"][0]["block"] == "chunk_policy"

@@ -13,7 +13,6 @@ from .scenario import Scenario
 from .station.bimanual_station import ARMS, BimanualStation, MakeBimanualStation, arm_base_pose
 from .systems.chunk_policy import ChunkPolicy
 from .systems.contact_gate import ContactGate
-from .systems.gate_arming import GateArming
 from .systems.faults import ReflexOutputFault, WrenchFault
 from .systems.gru_reflex import GruReflex
 from .systems.policy_overrun import OverrunChunkPolicy
@@ -106,9 +105,9 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None)
     and a `reflex` network — or, with ``reflex=None``, the frozen policy alone under fixed
     impedance (the VICs hold K_base on the chunk's pose targets: gate 0, no GRU, no gates).
 
-    Subsystems are named ``station``, ``chunk_policy``, ``gru_reflex``, ``{arm}_gate``,
-    ``{arm}_gate_arming`` (holds the gate off at start-up and around grasp changes, and on a safe
-    stop: systems/gate_arming.py), ``{arm}_vic`` (and ``tcp_bias`` with ``scenario.tcp_bias`` enabled: between the policy's
+    Subsystems are named ``station``, ``chunk_policy``, ``gru_reflex``, ``{arm}_gate`` (armed:
+    held off at start-up and around that arm's grasp changes, and on its safe stop),
+    ``{arm}_vic`` (and ``tcp_bias`` with ``scenario.tcp_bias`` enabled: between the policy's
     pose target and that arm's VIC); the diagram exports ``{arm}.gripper_target`` and the
     station outputs EXPORTED_STATION_OUTPUTS (and those of OPTIONAL_STATION_OUTPUTS it has) by
     name. The chunk refresh is ``controllers.policy.execute_steps``, or the backbone's own if
@@ -188,8 +187,11 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None)
             np.zeros(size))) for name, size in (("gate", 1), ("x_reflex", 9), ("F_ref", 3),
                                                 ("Phi_K", 3))}
 
-    # 3. Per arm: the contact gate and the variable impedance controller.
-    for arm in ARMS:
+    # 3. Per arm: the contact gate and the variable impedance controller. The pose targets of
+    #    both arms come from one port (one Python call per plant step), split in C++.
+    pose_targets = builder.AddNamedSystem("pose_targets", Demultiplexer([9] * len(ARMS)))
+    builder.Connect(policy.GetOutputPort("pose_targets"), pose_targets.get_input_port())
+    for a, arm in enumerate(ARMS):
         control_plant, tcp = make_arm_control_plant(arm_base_pose(scenario.station, arm),
                                                     payload=station.load_setting(arm))
         vic = builder.AddNamedSystem(f"{arm}_vic", VariableImpedanceController(
@@ -202,7 +204,7 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None)
             for port in ("safety_status", "tank_energy"):
                 builder.ExportOutput(vic.GetOutputPort(port), f"{arm}.{port}")
         builder.ExportOutput(vic.GetOutputPort("torque"), f"{arm}.torque")
-        pose_target = policy.GetOutputPort(f"{arm}.pose_target")
+        pose_target = pose_targets.get_output_port(a)
         if scenario.tcp_bias.enabled and scenario.tcp_bias.arm == arm:
             bias = builder.AddSystem(TcpBias(scenario.tcp_bias.sample(scenario.seed),
                                              only_when_closed=scenario.tcp_bias.start == "grasp"))
@@ -212,17 +214,13 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None)
             pose_target = bias.GetOutputPort("biased_pose_target")
         builder.Connect(pose_target, vic.GetInputPort("pose_target"))
         if reflex is not None:
-            gate = builder.AddNamedSystem(f"{arm}_gate", ContactGate(controllers.gate,
-                                                                     name=f"{arm}_gate"))
+            gate = builder.AddNamedSystem(f"{arm}_gate", ContactGate(
+                controllers.gate, name=f"{arm}_gate", arming=True))
             builder.Connect(wrench[arm], gate.GetInputPort("wrench"))
             builder.Connect(gate.GetOutputPort("gate"), vic.GetInputPort("gate"))
-            arming = builder.AddNamedSystem(f"{arm}_gate_arming", GateArming(
-                controllers.gate, name=f"{arm}_gate_arming"))
-            builder.Connect(policy.GetOutputPort(f"{arm}.gripper_target"),
-                            arming.GetInputPort("gripper_target"))
+            builder.Connect(station.GetOutputPort(f"{arm}.grasp_status"), gate.GetInputPort("held"))
             if vic.supervised:
-                builder.Connect(vic.GetOutputPort("safe_stop"), arming.GetInputPort("safe_stop"))
-            builder.Connect(arming.GetOutputPort("inhibit"), gate.GetInputPort("inhibit"))
+                builder.Connect(vic.GetOutputPort("safe_stop"), gate.GetInputPort("inhibit"))
             reflex_out = {port: gru.GetOutputPort(f"{arm}.{port}")
                           for port in ("x_reflex", "F_ref", "Phi_K")}
             if faults.reflex_output.mode != "none" and faults.reflex_output.arm == arm:

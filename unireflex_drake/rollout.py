@@ -285,7 +285,7 @@ def _fault_records(diagram, context) -> list[dict]:
         name = f"{arm}_gate"
         if diagram.HasSubsystemNamed(name):
             gate = diagram.GetSubsystemByName(name)
-            x = gate.GetMyContextFromRoot(context).get_discrete_state_vector().value()
+            x = gate.GetMyContextFromRoot(context).get_discrete_state(0).value()  # the gate's main group
             if x[NONFINITE_COUNT] > 0:
                 records.append({"fault": "gate_nonfinite_wrench", "arm": arm,
                                 "samples": int(x[NONFINITE_COUNT]),

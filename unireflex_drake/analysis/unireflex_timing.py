@@ -108,8 +108,12 @@ def gate_updates_to_respond(gate, before: np.ndarray, after: np.ndarray, updates
                             limit: int = 100_000) -> int | None:
     """How many updates of `gate` after a step of its wrench from `before` to `after` (held
     for `updates_before` updates first) until its ``gate`` output differs from the unstepped
-    gate's — the gate's own algorithm, run open loop on a standalone context of it."""
+    gate's — the gate's own algorithm, run open loop on a standalone context of it (an armed
+    gate at its arming time, holding nothing: armed from its first update)."""
     base = gate.CreateDefaultContext()
+    if gate.HasInputPort("held"):
+        gate.GetInputPort("held").FixValue(base, [0.0])
+        base.SetTime(gate.params.arm_after)
     port, out = gate.GetInputPort("wrench"), gate.GetOutputPort("gate")
     port.FixValue(base, before)
     for _ in range(updates_before):

@@ -191,6 +191,42 @@ class ReflexGRU(nn.Module):
         h = self.cell(u, h_prev)  # (B, hidden)
         return self._decode(h, u, feedback), h
 
+    # ---- the compiled step (kernels/reflex_step.py) ------------------------------------------
+    def step_weights(self) -> dict[str, "np.ndarray"]:
+        """The per-step weights as float32 numpy arrays, matrices transposed (input-major):
+        the fields of ``kernels.reflex_step.ReflexStepWeights``."""
+        import numpy as np
+
+        S, E = self.f_slow[0].out_features, self.f_ext[0].out_features
+        H = self.hidden_dim
+        d1, d2, d3 = self.decoder[0], self.decoder[2][0], self.decoder[2][2]
+        f32 = lambda t: np.ascontiguousarray(t.detach().to(torch.float32).cpu().numpy())
+        W_ih = self.cell.weight_ih  # (3H, U), U = [slow S | ext E | step embedding]
+        return dict(feedback_mean=f32(self.feedback_mean), feedback_std=f32(self.feedback_std),
+                    W_e=f32(self.f_ext[0].weight.T), b_e=f32(self.f_ext[0].bias),
+                    W_ia=f32(W_ih[:, S:S + E].T), W_hh=f32(self.cell.weight_hh.T),
+                    b_hh=f32(self.cell.bias_hh), W_dh=f32(d1.weight[:, :H].T),
+                    W_da=f32(d1.weight[:, H + S:H + S + E].T), W_2=f32(d2.weight.T), b_2=f32(d2.bias),
+                    W_3=f32(d3.weight.T), b_3=f32(d3.bias), out_mean=f32(self.out_mean),
+                    out_std=f32(self.out_std), sigmoid=self.phi_mask.cpu().numpy().copy(),
+                    residual=f32(self.pose_map))
+
+    def chunk_tables(self, z: Tensor) -> tuple["np.ndarray", "np.ndarray"]:
+        """z (1, T, H) -> (G (N, 3H), D (N, decoder_dim)) float32 numpy, N = max_fast_steps: for
+        every fast step t of the chunk, what f_slow(z'_t) and Emb(t) (and the biases) add to the
+        GRU's input map and to the decoder's first layer (``kernels.reflex_step``)."""
+        _check_shape("z", z, (1, self.horizon, self.latent_dim))
+        S, E = self.f_slow[0].out_features, self.f_ext[0].out_features
+        H = self.hidden_dim
+        steps = torch.arange(self.max_fast_steps, device=z.device)
+        slow = self.f_slow(self._align(z, steps[None]))[0]  # (N, S)
+        emb = self.emb(steps)  # (N, P)
+        W_ih, d1 = self.cell.weight_ih, self.decoder[0]
+        G = slow @ W_ih[:, :S].T + emb @ W_ih[:, S + E:].T + self.cell.bias_ih
+        D = slow @ d1.weight[:, H:H + S].T + emb @ d1.weight[:, H + S + E:].T + d1.bias
+        return (G.detach().to(torch.float32).contiguous().numpy(),
+                D.detach().to(torch.float32).contiguous().numpy())
+
     def forward_sequence(self, z: Tensor, pose0: Tensor, feedback: Tensor) -> Tensor:
         """Teacher-forced roll-out over N fast steps from a fresh chunk (steps 0..N-1):
         z (B, T, H), pose0 (B, P), feedback (B, N, F) -> (B, N, 30). Equals repeated ``step``."""

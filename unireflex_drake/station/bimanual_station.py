@@ -14,6 +14,7 @@ from pydrake.systems.primitives import (Adder, ConstantVectorSource, Demultiplex
                                        Multiplexer, RandomSource)
 from pydrake.common import RandomDistribution
 
+from ..kernels.serial_chain import serial_chain
 from ..kinematics import solve_tcp_ik
 from ..models.arm_plant import add_arm_with_hand, make_arm_control_plant
 from ..models.hand import HAND_COM, HAND_MASS, TCP_OFFSET
@@ -22,6 +23,7 @@ from ..models.sdf import ContactMaterial, box_collision_sdf, box_visual_sdf, mod
 from ..tasks import TaskLayout, make_task_layout
 from ..tasks.disturbance import DisturbanceConfig, ExternalPush
 from .arm_sensors import ArmSensors
+from .wrist_sensors import WRENCHES, WristSensors
 from .object_contact_forces import ObjectContactForces
 from .grasp_status import GraspStatus
 from .object_keypoints import ObjectKeypoints
@@ -102,6 +104,8 @@ class BimanualStation(Diagram):
         - keypoints_true
         - observation
         - grasp_status
+        - left.grasp_status
+        - right.grasp_status
         - body_poses
         - object_contact_forces
         - task_state (tasks with task physics only)
@@ -117,7 +121,8 @@ class BimanualStation(Diagram):
     ``{arm}.state`` is (14,) ``[q; v]``. Wrenches and TCP signals: see ``ArmSensors``.
     ``observation`` = ``[keypoints (3K), left.tcp_pose (9), right.tcp_pose (9), grasp_status
     (2)]`` — what a vision-only slow policy sees (no force); ``grasp_status`` (2) is 1 per arm
-    (left, right) while its grasp is closed, as a gripper senses it. ``object_contact_forces``
+    (left, right) while its grasp is closed, as a gripper senses it (``{arm}.grasp_status``:
+    that arm's entry). ``object_contact_forces``
     (3·P) is the contact force on A from B for each of the layout's ``contact_pairs`` (ground
     truth for success tests).
     ``disturbance_scale`` (1): the profile of the task's external push now (see
@@ -162,23 +167,30 @@ class BimanualStation(Diagram):
         self._filter_grasp_collisions(scene_graph, layout)
 
         sensors = {}
-        for arm in ARMS:
-            s = builder.AddNamedSystem(f"{arm}_sensors", ArmSensors(
-                self.hand_bodies[arm].index(), wrists[arm].index(), [0, 0, TCP_OFFSET],
-                HAND_MASS, HAND_COM, name=f"{arm}_sensors"))
-            builder.Connect(plant.get_body_poses_output_port(), s.GetInputPort("body_poses"))
-            builder.Connect(plant.get_body_spatial_velocities_output_port(),
-                            s.GetInputPort("body_spatial_velocities"))
-            builder.Connect(plant.get_reaction_forces_output_port(),
-                            s.GetInputPort("reaction_forces"))
-            sensors[arm] = s
+        wrist = builder.AddNamedSystem("wrist_sensors", WristSensors(
+            self._arm_chains, {arm: wrists[arm].index() for arm in ARMS}, HAND_MASS, HAND_COM))
+        builder.Connect(plant.get_reaction_forces_output_port(),
+                        wrist.GetInputPort("reaction_forces"))
+        wrenches = builder.AddNamedSystem("wrist_wrenches", Demultiplexer(
+            [6] * len(WRENCHES) * len(ARMS)))
+        builder.Connect(wrist.GetOutputPort("wrenches"), wrenches.get_input_port())
+        for a, arm in enumerate(ARMS):
             instance = self.arm_instances[arm]
+            state = plant.get_state_output_port(instance)
+            s = builder.AddNamedSystem(f"{arm}_sensors", ArmSensors(self._arm_chains[arm],
+                                                                    name=f"{arm}_sensors"))
+            builder.Connect(state, s.GetInputPort("state"))
+            builder.Connect(state, wrist.GetInputPort(f"{arm}.state"))
+            sensors[arm] = s
             builder.ExportInput(plant.get_actuation_input_port(instance), f"{arm}.actuation")
             if joint_pd:
                 builder.ExportInput(plant.get_desired_state_input_port(instance),
                                     f"{arm}.desired_state")
-            builder.ExportOutput(plant.get_state_output_port(instance), f"{arm}.state")
-            for port in ("wrench", "wrench_raw", "tcp_pose", "tcp_velocity"):
+            builder.ExportOutput(state, f"{arm}.state")
+            for w, port in enumerate(WRENCHES):
+                builder.ExportOutput(wrenches.get_output_port(len(WRENCHES) * a + w),
+                                     f"{arm}.{port}")
+            for port in ("tcp_pose", "tcp_velocity"):
                 builder.ExportOutput(s.GetOutputPort(port), f"{arm}.{port}")
 
         keypoints = builder.AddNamedSystem("object_keypoints", ObjectKeypoints(
@@ -201,6 +213,10 @@ class BimanualStation(Diagram):
         builder.Connect(sensors["right"].GetOutputPort("tcp_pose"), observation.get_input_port(2))
         builder.Connect(self._grasp_status.get_output_port(), observation.get_input_port(3))
         builder.ExportOutput(self._grasp_status.get_output_port(), "grasp_status")
+        per_arm = builder.AddNamedSystem("grasp_status_per_arm", Demultiplexer([1] * len(ARMS)))
+        builder.Connect(self._grasp_status.get_output_port(), per_arm.get_input_port())
+        for a, arm in enumerate(ARMS):
+            builder.ExportOutput(per_arm.get_output_port(a), f"{arm}.grasp_status")
         builder.ExportOutput(noisy.get_output_port(), "keypoints")
         builder.ExportOutput(keypoints.get_output_port(), "keypoints_true")
         builder.ExportOutput(observation.get_output_port(), "observation")
@@ -263,9 +279,10 @@ class BimanualStation(Diagram):
         """Default positions: objects at their layout poses, arms by IK at their start TCP."""
         for o in layout.objects:
             self.plant.SetDefaultFloatingBaseBodyPose(self.object_bodies[o.name], o.X_WO)
-        self.initial_positions = {}
+        self.initial_positions, self._arm_chains = {}, {}
         for arm in ARMS:
             arm_plant, tcp = make_arm_control_plant(arm_base_pose(self.config, arm))
+            self._arm_chains[arm] = serial_chain(arm_plant, tcp).packed()
             q = solve_tcp_ik(arm_plant, arm_plant.CreateDefaultContext(), tcp,
                              layout.initial_tcp_poses[arm], READY_POSITIONS, READY_POSITIONS)
             self.plant.SetDefaultPositions(self.arm_instances[arm], q)

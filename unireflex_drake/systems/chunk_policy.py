@@ -6,10 +6,12 @@ import math
 
 import numpy as np
 import torch
+from numba import njit
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
 from unireflex_drake.networks.chunk_backbone import (
     ACTION_DIM, LEFT_GRIPPER, LEFT_POSE, RIGHT_GRIPPER, RIGHT_POSE, ChunkBackbone)
+from unireflex_drake.kernels import rotations
 from unireflex_drake.pose import interpolate_pose, rotation_from_6d
 
 INTERPOLATIONS = ("linear", "hold")
@@ -45,12 +47,14 @@ class ChunkPolicy(LeafSystem):
         - left.gripper_target
         - right.pose_target
         - right.gripper_target
+        - pose_targets
         - z
         - step_in_chunk
         - chunk_count
 
-    Sizes: observation (obs_dim), pose targets (9), gripper targets (1), z (T_slow·H, row-major
-    from (T_slow, H)), step_in_chunk (1), chunk_count (1).
+    Sizes: observation (obs_dim), pose targets (9), gripper targets (1), pose_targets (18: left,
+    right; what the diagram splits in C++, one Python call per step for both arms), z
+    (T_slow·H, row-major from (T_slow, H)), step_in_chunk (1), chunk_count (1).
 
     Timing, with chunk period P = execute_steps·action_period and latency L:
 
@@ -124,6 +128,8 @@ class ChunkPolicy(LeafSystem):
             else:
                 calc = lambda c, out, sl=sl: out.SetFromVector(self._action(c)[sl])
             self.DeclareVectorOutputPort(name, sl.stop - sl.start, calc, tickets)
+        self.DeclareVectorOutputPort("pose_targets", 2 * LEFT_POSE.stop, self._calc_pose_targets,
+                                     tickets)
         self.DeclareVectorOutputPort(
             "z", T * H, lambda c, out: out.SetFromVector(c.get_discrete_state(self._z_active).value()),
             {self.discrete_state_ticket(self._z_active)})
@@ -165,15 +171,20 @@ class ChunkPolicy(LeafSystem):
         k = self._index(context)
         return context.get_discrete_state(self._active).value()[k * self._A:(k + 1) * self._A]
 
-    def _pose(self, context: Context, sl: slice) -> np.ndarray:
+    def _pose(self, context: Context, sl: slice, k_s: tuple[int, float] | None = None) -> np.ndarray:
         """(9,) pose target of the arm whose action slice is `sl`: action k, or with linear
-        interpolation the way from action k to k + 1."""
-        k, s = self._index_and_fraction(context)
+        interpolation the way from action k to k + 1 (`k_s`: ``_index_and_fraction``, if known)."""
+        k, s = self._index_and_fraction(context) if k_s is None else k_s
         chunk = context.get_discrete_state(self._active).value()
         a = chunk[k * self._A + sl.start:k * self._A + sl.stop]
         if s == 0.0 or self.interpolation == "hold":
             return a
         return interpolate_pose(a, chunk[(k + 1) * self._A + sl.start:(k + 1) * self._A + sl.stop], s)
+
+    def _calc_pose_targets(self, context: Context, output) -> None:
+        k, s = self._index_and_fraction(context)
+        _pose_targets(context.get_discrete_state(self._active).get_value(), k, s, self._A,
+                      self.interpolation == "linear", output.get_mutable_value())
 
     # ---- sampling -----------------------------------------------------------------------------
     def _sample(self, context: Context, index: int) -> tuple[np.ndarray, np.ndarray]:
@@ -247,3 +258,17 @@ class ChunkPolicy(LeafSystem):
         xd = context.get_discrete_state()
         self._activate(context, state, xd.get_vector(self._pending).value(),
                        xd.get_vector(self._z_pending).value())
+
+
+@njit(cache=True)
+def _pose_targets(chunk, k, s, A, linear, out):
+    """Writes both arms' pose targets (18: left, right) into `out`: action k of the flat chunk
+    (T·A,), or with `linear` the fraction s of the way to action k + 1 (``interpolate_pose``;
+    the chunk's rotations were checked when it was sampled)."""
+    for start, at in ((LEFT_POSE.start, 0), (RIGHT_POSE.start, 9)):
+        a = chunk[k * A + start:k * A + start + 9]
+        if s == 0.0 or not linear:
+            out[at:at + 9] = a
+        else:
+            rotations.interpolate_pose(a, chunk[(k + 1) * A + start:(k + 1) * A + start + 9], s,
+                                       out[at:at + 9])

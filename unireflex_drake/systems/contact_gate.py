@@ -22,6 +22,7 @@ import dataclasses
 import math
 
 import numpy as np
+from numba import njit
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
 # Layout of the single discrete-state group (one vector so one update writes it atomically).
@@ -32,12 +33,17 @@ RAMP_PHASE = 3  # s ∈ [0, 1]: ramp phase, g = smoothstep(s)
 NONFINITE_COUNT = 4  # updates that read a non-finite wrench (``on_nonfinite_wrench: hold``)
 FIRST_NONFINITE_TIME = 5  # time of the first of them [s]; −1 if none
 STATE_SIZE = 6
+# With arming (``ContactGate(arming=True)``), three more entries: the last grasp status seen
+# (0/1, −1 before the first), when it last changed [s], and 1.0 if the last update was held off.
+LAST_HELD, HELD_CHANGED_AT, HELD_OFF = 6, 7, 8
+ARMED_STATE_SIZE = 9
 NONFINITE_MODES = ("raise", "hold")
 
 WRENCH_SIZE = 6  # Drake spatial-force order [τ(3); f(3)]
 FORCE = slice(3, 6)
 
 
+@njit(cache=True)
 def smoothstep(s: float) -> float:
     """3s² − 2s³ on [0, 1]: C¹, zero slope at both ends, max slope 1.5 at s = 0.5."""
     return s * s * (3.0 - 2.0 * s)
@@ -68,11 +74,11 @@ class ContactGateParams:
     # A non-finite wrench: "raise" (RuntimeError naming the port, value and time) or "hold"
     # (keep the state, count it: a dead sensor must not stop a parallel evaluation).
     on_nonfinite_wrench: str = "raise"
-    # Arming (systems/gate_arming.py, wired by the diagram): the gate is held off for the first
-    # `arm_after` s (start-up transients: the arm accelerating to its first chunk, held objects
-    # settling in their grasps) and for `grasp_settle` s after each change of the arm's gripper
-    # command (the grasp closing on, or letting go of, its tool) — wrist readings there are the
-    # arm's own inertia and the grasp, never a task contact [s].
+    # Arming (``ContactGate(arming=True)``, as the diagram builds it): the gate is held off for
+    # the first `arm_after` s (start-up transients: the arm accelerating to its first chunk, held
+    # objects settling in their grasps) and for `grasp_settle` s after each change of the arm's
+    # grasp status (the grasp closing on, or letting go of, its tool) — wrist readings there are
+    # the arm's own inertia and the grasp, never a task contact [s].
     arm_after: float = 1.0
     grasp_settle: float = 0.3
 
@@ -138,26 +144,43 @@ class ContactGate(LeafSystem):
         input_ports:
         - wrench
         - inhibit (optional)
+        - held (arming only)
         output_ports:
         - gate
         - in_contact
         - filtered_force
+        - held_off (arming only)
 
     - ``wrench`` (6): wrist wrench in the world frame, Drake spatial-force order [τ(3); f(3)], tool
       gravity already removed. Only the force part is used.
     - ``inhibit`` (1, optional): above 0.5 the contact flag is forced off (no debounce) and s
       ramps to 0 at the usual bounded slope — the safe stop's "gate to 0". Unconnected: 0.
-    - ``gate`` (1): g ∈ [0, 1]; 0 = Phase I (pose tracking), 1 = Phase II (force regulation).
+    - ``held`` (1, with ``arming=True``): 1 while the arm's grasp is closed (the station's
+      ``{arm}.grasp_status``; see Arming).
+    - ``gate`` (1): g ∈ [0, 1]; 0 = Phase I (pose tracking), 1 = Phase II (force regulation). A
+      state output port (no Python call to read it).
     - ``in_contact`` (1): debounced contact flag, 0.0 or 1.0.
     - ``filtered_force`` (1): the low-pass filtered detection signal y [N].
+    - ``held_off`` (1, with ``arming=True``): 1.0 if the last update was inhibited (the
+      ``inhibit`` input or arming), else 0.0.
 
     A periodic discrete update at ``params.period`` (offset 0) reads ``wrench`` and advances the
-    state (filtered force, contact flag, debounce timer, ramp phase s); the outputs only read the
-    state, so there is no direct feedthrough and a contact seen at update k shows at the outputs
-    from time k·period on. The algorithm and the bound |Δg| ≤ 1.5·period/ramp_time per update are
-    in the module docstring. At the default parameters a step in force above ``force_on`` is
-    declared contact ``debounce_on`` (+ the filter's crossing time) later, and g reaches 1 a further
-    ``ramp_time − period`` after that (s already moves in the update that declares contact).
+    state (filtered force, contact flag, debounce timer, ramp phase s, and g = smoothstep(s) in a
+    group of its own); the outputs only read the state, so there is no direct feedthrough and a
+    contact seen at update k shows at the outputs from time k·period on. The algorithm and the
+    bound |Δg| ≤ 1.5·period/ramp_time per update are in the module docstring. At the default
+    parameters a step in force above ``force_on`` is declared contact ``debounce_on`` (+ the
+    filter's crossing time) later, and g reaches 1 a further ``ramp_time − period`` after that
+    (s already moves in the update that declares contact).
+
+    Arming (``arming=True``, as the diagram builds it): the update at t also counts as inhibited
+    while t < ``params.arm_after`` (start-up) or within ``params.grasp_settle`` of a change of
+    ``held`` (above / below 0.5) seen at an earlier update — a wrist sensor reads the hand's
+    inertia while the arm accelerates, and the grasp's impulse as it closes on (or lets go of)
+    its object, as forces; a gate that took them for contact would hand a free arm to the
+    reflex. The grasp status marks the moment the grasp closes, which the gripper command only
+    precedes (by as long as the hand takes to reach the grasp pose). The first status seen is
+    the starting grasp state, not a change.
 
     A non-finite wrench raises RuntimeError naming the port, the values and the time, or with
     ``on_nonfinite_wrench: hold`` leaves the state as it was (the inhibit ramp still runs) and
@@ -169,7 +192,8 @@ class ContactGate(LeafSystem):
     the gate's first update at t = 0 already reads the first step's wrench (tested).
     """
 
-    def __init__(self, params: ContactGateParams | None = None, *, name: str = "contact_gate"):
+    def __init__(self, params: ContactGateParams | None = None, *, name: str = "contact_gate",
+                 arming: bool = False):
         super().__init__()
         self._params = params if params is not None else ContactGateParams()
         if not isinstance(self._params, ContactGateParams):
@@ -180,72 +204,60 @@ class ContactGate(LeafSystem):
         self._alpha = 1.0 if p.filter_time_constant == 0.0 else -math.expm1(
             -p.period / p.filter_time_constant)
         self._ramp_step = p.period / p.ramp_time
+        self._constants = np.array([p.period, p.force_on, p.force_off, p.debounce_on,
+                                    p.debounce_off, self._alpha, self._ramp_step, p.arm_after,
+                                    p.grasp_settle])  # _gate_step's, in its order
+        self._arming = bool(arming)
         self.set_name(name)
 
         self._wrench = self.DeclareVectorInputPort("wrench", WRENCH_SIZE)
         self._inhibit = self.DeclareVectorInputPort("inhibit", 1)
-        initial = np.zeros(STATE_SIZE)  # free, g = 0
+        if self._arming:
+            self._held = self.DeclareVectorInputPort("held", 1)
+        initial = np.zeros(ARMED_STATE_SIZE if self._arming else STATE_SIZE)  # free, g = 0
         initial[FIRST_NONFINITE_TIME] = -1.0
+        if self._arming:
+            initial[LAST_HELD], initial[HELD_CHANGED_AT] = -1.0, -math.inf
         self._state_index = self.DeclareDiscreteState(initial)
+        self._gate_index = self.DeclareDiscreteState(1)  # g = smoothstep(s)
         self.DeclarePeriodicDiscreteUpdateEvent(p.period, 0.0, self._update)
         state_ticket = {self.discrete_state_ticket(self._state_index)}
-        self.DeclareVectorOutputPort("gate", 1, self._calc_gate, prerequisites_of_calc=state_ticket)
+        self.DeclareStateOutputPort("gate", self._gate_index)
         self.DeclareVectorOutputPort("in_contact", 1, self._calc_in_contact,
                                      prerequisites_of_calc=state_ticket)
         self.DeclareVectorOutputPort("filtered_force", 1, self._calc_filtered_force,
                                      prerequisites_of_calc=state_ticket)
+        if self._arming:
+            self.DeclareVectorOutputPort(
+                "held_off", 1, lambda c, o: o.SetAtIndex(0, self._state(c)[HELD_OFF]),
+                prerequisites_of_calc=state_ticket)
 
     @property
     def params(self) -> ContactGateParams:
         return self._params
 
     # --- discrete update ------------------------------------------------------------------------
+    # At 1 kHz per arm, right after a plant step: the detection signal r = ‖diag(w)·f‖ is
+    # Python's math.hypot (bit-identical to before), the state machine the compiled
+    # ``_gate_step``, reading and writing the state's buffers in place.
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
-        # Scalar arithmetic on Python floats (one .tolist() per vector): this update runs at 1 kHz,
-        # right after a plant step, where it costs ~14 µs instead of ~42 µs with numpy scalars
-        # and np.linalg.norm (~6 vs ~12 µs hot; the wrench's own calc not included).
-        p = self._params
-        y, c, timer, s, bad, first_bad = context.get_discrete_state(
-            self._state_index).value().tolist()
         inhibit = self._inhibit.HasValue(context) and self._inhibit.Eval(context)[0] > 0.5
-
+        held = self._held.Eval(context)[0] if self._arming else 0.0
         wrench = self._wrench.Eval(context)
-        nonfinite = not np.isfinite(wrench).all()
-        if nonfinite:
-            self._on_nonfinite_wrench(context, wrench)  # raises unless "hold"
-            bad, first_bad = bad + 1.0, first_bad if bad > 0.0 else context.get_time()
-        else:
-            # Low-pass the weighted force magnitude.
-            (wx, wy, wz), (fx, fy, fz) = self._weights, wrench[FORCE].tolist()
+        _, _, _, fx, fy, fz = w = wrench.tolist()
+        finite = (math.isfinite(w[0]) and math.isfinite(w[1]) and math.isfinite(w[2])
+                  and math.isfinite(fx) and math.isfinite(fy) and math.isfinite(fz))
+        if finite:
+            wx, wy, wz = self._weights
             r = math.hypot(wx * fx, wy * fy, wz * fz)
-            y = y + self._alpha * (r - y)
-
-            # Hysteresis + debounce. timer = n·period for n consecutive updates meeting the
-            # candidate condition; flip once those n updates span debounce: (n − 1)·period ≥
-            # debounce.
-            if c == 0.0:
-                candidate, debounce = y > p.force_on, p.debounce_on
-            else:
-                candidate, debounce = y < p.force_off, p.debounce_off
-            timer = timer + p.period if candidate else 0.0
-            if candidate and timer - p.period >= debounce - 1e-9 * p.period:
-                c, timer = 1.0 - c, 0.0
-        if inhibit:
-            c, timer = 0.0, 0.0
-        elif nonfinite:  # hold
-            discrete_state.get_mutable_vector(self._state_index).SetFromVector(
-                [y, c, timer, s, bad, first_bad])
-            return
-
-        # Ramp s toward the (new) flag; snap when within one step so s hits 0/1 exactly.
-        delta = c - s
-        if abs(delta) <= self._ramp_step * (1.0 + 1e-9):
-            s = c
         else:
-            s = s + math.copysign(self._ramp_step, delta)
-
-        discrete_state.get_mutable_vector(self._state_index).SetFromVector(
-            [y, c, timer, s, bad, first_bad])
+            self._on_nonfinite_wrench(context, wrench)  # raises unless "hold"
+            r = math.nan
+        g = _gate_step(self._constants, context.get_discrete_state(self._state_index).get_value(),
+                       r, finite, inhibit, held, context.get_time(), self._arming,
+                       discrete_state.get_mutable_vector(self._state_index).get_mutable_value())
+        if g >= 0.0:
+            discrete_state.get_mutable_vector(self._gate_index).SetAtIndex(0, g)
 
     def _on_nonfinite_wrench(self, context: Context, wrench: np.ndarray) -> None:
         if self._params.on_nonfinite_wrench == "hold":
@@ -258,12 +270,56 @@ class ContactGate(LeafSystem):
     def _state(self, context: Context) -> np.ndarray:
         return context.get_discrete_state(self._state_index).get_value()
 
-    def _calc_gate(self, context: Context, output: BasicVector) -> None:
-        output.SetAtIndex(0, smoothstep(context.get_discrete_state(self._state_index).GetAtIndex(
-            RAMP_PHASE)))
-
     def _calc_in_contact(self, context: Context, output: BasicVector) -> None:
         output.SetAtIndex(0, self._state(context)[IN_CONTACT])
 
     def _calc_filtered_force(self, context: Context, output: BasicVector) -> None:
         output.SetAtIndex(0, self._state(context)[FILTERED_FORCE])
+
+
+@njit(cache=True)
+def _gate_step(constants, x, r, finite, inhibit, held, t, arming, out):
+    """One update (module docstring): writes the next state into `out` (x's layout) from the
+    state `x`, the detection signal r (unused if not `finite`), the inhibit input and, with
+    `arming`, the grasp status `held` at time t; returns g = smoothstep(s), or −1 where a
+    non-finite sample is held (the state kept, counted; g unchanged). `constants`: (period,
+    force_on, force_off, debounce_on, debounce_off, α, ramp step, arm_after, grasp_settle)."""
+    period, force_on, force_off, debounce_on, debounce_off = constants[:5]
+    alpha, ramp_step, arm_after, grasp_settle = constants[5:9]
+    out[:] = x
+    y, c, timer, s, bad, first_bad = x[0], x[1], x[2], x[3], x[4], x[5]
+    if arming:  # held off at start-up and within the settle time of a grasp change seen before
+        held_off = t < arm_after or t - x[HELD_CHANGED_AT] < grasp_settle
+        h = 1.0 if held > 0.5 else 0.0
+        if x[LAST_HELD] < 0.0:  # the first status is the starting grasp state, not a change
+            out[LAST_HELD] = h
+        elif h != x[LAST_HELD]:
+            out[LAST_HELD], out[HELD_CHANGED_AT] = h, t
+        inhibit = held_off or inhibit
+        out[HELD_OFF] = 1.0 if inhibit else 0.0
+    if not finite:
+        bad, first_bad = bad + 1.0, first_bad if bad > 0.0 else t
+    else:
+        y = y + alpha * (r - y)  # low-pass
+        # Hysteresis + debounce. timer = n·period for n consecutive updates meeting the
+        # candidate condition; flip once those n updates span debounce: (n − 1)·period ≥ debounce.
+        if c == 0.0:
+            candidate, debounce = y > force_on, debounce_on
+        else:
+            candidate, debounce = y < force_off, debounce_off
+        timer = timer + period if candidate else 0.0
+        if candidate and timer - period >= debounce - 1e-9 * period:
+            c, timer = 1.0 - c, 0.0
+    if inhibit:
+        c, timer = 0.0, 0.0
+    elif not finite:  # hold
+        out[0], out[1], out[2], out[3], out[4], out[5] = y, c, timer, s, bad, first_bad
+        return -1.0
+    # Ramp s toward the (new) flag; snap when within one step so s hits 0/1 exactly.
+    delta = c - s
+    if abs(delta) <= ramp_step * (1.0 + 1e-9):
+        s = c
+    else:
+        s = s + math.copysign(ramp_step, delta)
+    out[0], out[1], out[2], out[3], out[4], out[5] = y, c, timer, s, bad, first_bad
+    return smoothstep(s)

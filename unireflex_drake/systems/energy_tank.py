@@ -17,12 +17,16 @@ virtual tank of energy E:
 
 So H(t) + E(t) ≤ H(0) + E(0) without external work (the discrete step adds only the plant's
 integration error): the stored energy never exceeds its start plus the tank's initial energy.
-Discrete, at the plant step, inside ``VariableImpedanceController`` (its state holds E and k⁻).
+Discrete, at the plant step, inside ``VariableImpedanceController`` (its state holds E and k⁻);
+the two steps are the compiled ``guarded_stiffness`` and ``tank_update`` of
+``kernels/energy_tank.py``.
 """
 
 
 import math
 from dataclasses import dataclass
+
+from ..kernels.energy_tank import guarded_stiffness, tank_update  # noqa: F401 (re-exported)
 
 
 @dataclass
@@ -48,29 +52,3 @@ class EnergyTankConfig:
             raise ValueError(
                 f"controllers.energy_tank (min_energy, initial_energy, max_energy) = {values}; "
                 "expected finite 0 <= min_energy <= initial_energy <= max_energy [J]")
-
-
-def guarded_stiffness(energy: float, k_prev: list[float], k_request: list[float],
-                      error: list[float], min_energy: float) -> tuple[list[float], float]:
-    """(k, ΔE): the translational stiffness the tank allows this step and the energy it costs.
-
-    Drops are always allowed (they return ½(kᵢ⁻ − kᵢ)x̃ᵢ²); rises are scaled by one factor
-    α ∈ [0, 1] so that the tank keeps at least `min_energy`."""
-    rise = drop = 0.0
-    for kp, kr, e in zip(k_prev, k_request, error):
-        de = 0.5 * (kr - kp) * e * e
-        if de > 0.0:
-            rise += de
-        else:
-            drop += de
-    available = energy - min_energy - drop  # drop <= 0 refills first
-    if rise <= available:
-        return k_request, rise + drop
-    alpha = max(available, 0.0) / rise
-    k = [kp + alpha * (kr - kp) if kr > kp else kr for kp, kr in zip(k_prev, k_request)]
-    return k, alpha * rise + drop
-
-
-def tank_update(energy: float, cost: float, dissipated: float, max_energy: float) -> float:
-    """The tank after a step: pay `cost` [J], store `dissipated` [J], cap at `max_energy`."""
-    return min(energy - cost + dissipated, max_energy)

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import Context, DiscreteValues, LeafSystem, ValueProducer
 
+from unireflex_drake.kernels.reflex_step import ReflexStepWeights, reflex_step
 from unireflex_drake.networks.reflex_gru import REFLEX_OUTPUT_DIM, REFLEX_SLICES, ReflexGRU
 
 _STEP, _LAST_COUNT = 0, 1  # entries of the "meta" discrete state group
@@ -37,7 +39,9 @@ class GruReflex(LeafSystem):
     Each update at t = k·period reads the inputs at t. When chunk_count differs from the value
     seen last time, h_prev = initial_hidden(z, pose) and the fast step counter restarts at 0
     (the stored count starts at −1, so the first update always initialises h). Then
-    (out, h) = network.step(z, feedback, step, h_prev) is stored. Outputs read the stored values,
+    (out, h) = network.step(z, feedback, step, h_prev) is stored — computed by the compiled
+    ``kernels.reflex_step`` (float32, equal to the torch step to ~1e-6) on the chunk's tables
+    (``ReflexGRU.chunk_tables``), a cache entry of the ``z`` input: computed once per chunk. Outputs read the stored values,
     so under Drake's semantics a consumer's event at the same tick sees the previous step's
     output (one period of delay), and a chunk activated at t_a is picked up at the first tick
     strictly after t_a. Before the first update (t = 0, before the tick at t = 0 is processed)
@@ -66,29 +70,38 @@ class GruReflex(LeafSystem):
         }
         self._h = self.DeclareDiscreteState(self._hidden)
         self._meta = self.DeclareDiscreteState(np.array([0.0, -1.0]))  # [step, last chunk_count]
-        self._out = self.DeclareDiscreteState(REFLEX_OUTPUT_DIM)
-
-        out_ticket = {self.discrete_state_ticket(self._out)}
+        # Each output in a group of its own, read by a state output port: the VICs read them at
+        # every plant step, where a Python calc would run again after every GRU step.
+        self._outputs = []  # (group, slice of the network's output)
         for arm, fields in REFLEX_SLICES.items():
             for field, sl in fields.items():
-                self.DeclareVectorOutputPort(
-                    f"{arm}.{field}", sl.stop - sl.start,
-                    lambda c, o, sl=sl: o.SetFromVector(c.get_discrete_state(self._out).value()[sl]),
-                    out_ticket)
+                group = self.DeclareDiscreteState(sl.stop - sl.start)
+                self.DeclareStateOutputPort(f"{arm}.{field}", group)
+                self._outputs.append((group, sl))
         self.DeclareVectorOutputPort(
             "hidden_state", self._hidden,
             lambda c, o: o.SetFromVector(c.get_discrete_state(self._h).value()),
             {self.discrete_state_ticket(self._h)})
+        self._weights = ReflexStepWeights(**network.step_weights())
+        self._tables = self.DeclareCacheEntry(
+            "the chunk's tables of the compiled step",
+            ValueProducer(allocate=lambda: AbstractValue.Make(None), calc=self._calc_tables),
+            {self._ports["z"].ticket()})
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._on_step)
 
-    def _inputs(self, context: Context) -> dict[str, np.ndarray]:
-        values = {name: port.Eval(context) for name, port in self._ports.items()}
-        for name, v in values.items():
-            if not np.isfinite(v).all():
-                bad = np.flatnonzero(~np.isfinite(v))
-                raise RuntimeError(f"{self.get_name()}: input port '{name}' has non-finite entries at "
-                                   f"indices {bad.tolist()[:10]} (t={context.get_time()})")
-        return values
+    def _input(self, context: Context, name: str) -> np.ndarray:
+        v = self._ports[name].Eval(context)
+        if not np.isfinite(v).all():
+            bad = np.flatnonzero(~np.isfinite(v))
+            raise RuntimeError(f"{self.get_name()}: input port '{name}' has non-finite entries at "
+                               f"indices {bad.tolist()[:10]} (t={context.get_time()})")
+        return v
+
+    def _calc_tables(self, context: Context, value: AbstractValue) -> None:
+        with torch.inference_mode():
+            z = torch.from_numpy(np.array(self._input(context, "z"), np.float32)).view(
+                1, self._T, self._H)
+            value.set_value(self._net.chunk_tables(z.to(self._dtype)))
 
     def _tensor(self, x: np.ndarray, *shape: int) -> torch.Tensor:
         """A new tensor of the network's dtype and `shape` (Drake's arrays are read-only).
@@ -105,18 +118,21 @@ class GruReflex(LeafSystem):
         return (x.numpy() if self._np_dtype is not None else x.to(torch.float64).numpy())[0]
 
     def _on_step(self, context: Context, state: DiscreteValues):
-        u = self._inputs(context)
         step, last_count = context.get_discrete_state(self._meta).value()
-        count = u["chunk_count"][0]
-        with torch.inference_mode():
-            z = self._tensor(u["z"], 1, self._T, self._H)  # (1, T, H)
-            if count != last_count:
-                pose = self._tensor(u["pose"], 1, -1)  # (1, P)
-                h_prev, step = self._net.initial_hidden(z, pose), 0
-            else:
-                h_prev = self._tensor(context.get_discrete_state(self._h).value(), 1, -1)
-            feedback = self._tensor(u["feedback"], 1, -1)  # (1, F)
-            out, h = self._net.step(z, feedback, torch.from_numpy(np.array([int(step)])), h_prev)
-        state.set_value(self._h, self._numpy(h))
-        state.set_value(self._out, self._numpy(out))
+        count = self._input(context, "chunk_count")[0]
+        feedback = self._input(context, "feedback")
+        G, D = self._tables.Eval(context)
+        if count != last_count:
+            with torch.inference_mode():
+                z = self._tensor(self._input(context, "z"), 1, self._T, self._H)  # (1, T, H)
+                pose = self._tensor(self._input(context, "pose"), 1, -1)  # (1, P)
+                h_prev, step = self._numpy(self._net.initial_hidden(z, pose)), 0
+        else:
+            self._input(context, "pose")  # checked every step, as every input
+            h_prev = context.get_discrete_state(self._h).get_value()
+        out = np.empty(REFLEX_OUTPUT_DIM)
+        reflex_step(self._weights, G, D, feedback, int(step), h_prev, out,
+                    state.get_mutable_vector(self._h).get_mutable_value())
+        for group, sl in self._outputs:
+            state.set_value(group, out[sl])
         state.set_value(self._meta, np.array([step + 1.0, count]))
