@@ -83,8 +83,8 @@ def test_config_is_validated():
 
 def test_a_push_accelerates_the_free_box_as_newton_and_coulomb_say():
     """The box lies free on the table; a 2 N sideways push low on it (too little to tip it),
-    timed at 0.3 s, must give it a = (F − μ m g)/m during the hold (μ: the box–table dynamic
-    friction, combined as the plant does: 2 μ_a μ_b / (μ_a + μ_b))."""
+    timed at 0.3 s, must slide it flat at a = (F − μ m g)/m during the hold (μ: the box–table
+    dynamic friction, combined as the plant does: 2 μ_a μ_b / (μ_a + μ_b); 9.29 m/s²)."""
     F, m, mu_box, mu_table = 2.0, 0.15, 0.35, 0.5
     scenario = load_scenario("flip_chip_box_demo", override=(
         "{flip_chip_box: {disturbance: {enabled: true, force: [0, 2, 0], point: [0, 0, -0.015], "
@@ -113,7 +113,15 @@ def test_a_push_accelerates_the_free_box_as_newton_and_coulomb_say():
         station.GetMyContextFromRoot(context))[0] == 0.0
     simulator.AdvanceTo(0.45)
     v0 = box_velocity()[1]
-    simulator.AdvanceTo(0.65)
+    z0 = box.EvalPoseInWorld(plant_context).translation()[2]
+    spin = []
+    for t in np.arange(0.46, 0.651, 0.01):
+        simulator.AdvanceTo(t)
+        spin.append(np.linalg.norm(box.EvalSpatialVelocityInWorld(plant_context).rotational()))
+        # it slides flat on the table: no hop, no tumble (SAP's convex approximation glided:
+        # the box left the table and tumbled at up to 13 rad/s)
+        assert abs(box.EvalPoseInWorld(plant_context).translation()[2] - z0) < 1e-3
+    assert max(spin) < 0.1
     acceleration = (box_velocity()[1] - v0) / 0.2
     mu = 2 * mu_box * mu_table / (mu_box + mu_table)
     assert acceleration == pytest.approx((F - mu * m * 9.81) / m, rel=0.05)

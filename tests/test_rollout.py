@@ -6,8 +6,9 @@ import torch
 from pydrake.math import RigidTransform
 
 from unireflex_drake.diagram import MakeUniReflexDiagram, holding_networks
+from unireflex_drake.models.hand import TCP_OFFSET
 from unireflex_drake.pose import pose_from_transform
-from unireflex_drake.rollout import grasp_pose_error, record_rollout, run_rollout
+from unireflex_drake.rollout import record_rollout, run_rollout
 from unireflex_drake.scenario import load_scenario
 from unireflex_drake.station.bimanual_station import MakeBimanualStation
 from unireflex_drake.systems.safety_limits import decode_status
@@ -40,30 +41,57 @@ def test_gripper_command_grasps_the_wiper_only_once_the_hand_is_there():
     assert float(event.split()[0][2:]) > 0.3  # not at once: the hand had 15 cm to go
 
 
-def test_a_grasp_closed_off_the_grasp_pose_seats_the_object_without_yanking_the_arm():
-    """The hand stops 1 cm off the wiper's grasp pose (inside the tolerance; the offset a
-    π0-style policy's rollout grasped with) and closes: the wiper is seated in the hand (carried
-    the offset, no grasp-pose error left) and the arm's safe stop stays quiet. A weld closed on
-    the wiper where it lay pulled it the centimetre within a step and tripped torque_rate
-    (1.0e5 N·m/s > 1e3)."""
-    scenario = load_scenario("wipe_incline_demo", override=SMALL_REFLEX)
+def _grasp_off_the_pose(task: str, arm: str, name: str, offset_in_object):
+    """A holding policy whose hand stops `offset_in_object` [m] (object frame) off the grasp
+    pose of `name` and closes; (events, arrays, X_WO at the start, X_WO at the end, the
+    object's pose in the TCP frame at the end, the station, its layout)."""
+    scenario = load_scenario(f"{task}_demo", override=SMALL_REFLEX)
     layout = MakeBimanualStation(scenario).layout
-    X_WO = layout.object("wiper").X_WO
-    X_grasp = X_WO @ layout.grasp("right", "wiper").X_TcpObject.inverse()
-    offset = X_WO.rotation() @ np.array([-0.009, -0.002, -0.0035])
+    X_WO = layout.object(name).X_WO
+    X_grasp = X_WO @ layout.grasp(arm, name).X_TcpObject.inverse()
+    offset = X_WO.rotation() @ np.asarray(offset_in_object)
     diagram = holding_policy(scenario, RigidTransform(X_grasp.rotation(),
                                                       X_grasp.translation() + offset), 1.0)
-    simulator, events, arrays = record_rollout(diagram, 2.5, ports=("right.safety_status",))
+    extra = ("task_state",) if diagram.HasOutputPort("task_state") else ()
+    simulator, events, arrays = record_rollout(diagram, 2.5, ports=(f"{arm}.safety_status",) + extra)
+    station, context = diagram.GetSubsystemByName("station"), simulator.get_context()
+    plant = station.plant
+    plant_context = plant.GetMyContextFromRoot(context)
+    X_WO_now = plant.EvalBodyPoseInWorld(plant_context, station.object_bodies[name])
+    X_WTcp = plant.EvalBodyPoseInWorld(plant_context, station.hand_bodies[arm]) @ RigidTransform(
+        [0.0, 0.0, TCP_OFFSET])
+    return events, arrays, X_WO, X_WO_now, X_WTcp.inverse() @ X_WO_now, station, layout
+
+
+def test_a_grasp_closed_off_the_grasp_pose_holds_the_object_where_it_is():
+    """The hand stops 1 cm off the wiper's grasp pose (inside the tolerance; the offset a
+    π0-style policy's rollout grasped with) and closes: the wiper is held where it lay — not
+    moved onto the grasp pose — and the arm's safe stop stays quiet. (A weld closed there pulled
+    the wiper the centimetre within a step and tripped torque_rate, 1.0e5 N·m/s > 1e3.)"""
+    offset = np.array([-0.009, -0.002, -0.0035])
+    events, arrays, X_WO, X_WO_now, X_TcpO, station, layout = _grasp_off_the_pose(
+        "wipe_incline", "right", "wiper", offset)
     assert any("right grasps wiper" in e for e in events)
     assert decode_status(arrays["right.safety_status"][-1]) is None, events
-    station, context = diagram.GetSubsystemByName("station"), simulator.get_context()
-    position_error, rotation_error = grasp_pose_error(station, context, "right", "wiper")
-    assert position_error < 1e-3 and rotation_error < 1e-2
-    plant = station.plant
-    X_WO_now = plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(context),
-                                         station.object_bodies["wiper"])
-    moved = X_WO_now.translation() - X_WO.translation()
-    assert np.linalg.norm(moved[:2] - offset[:2]) < 2e-3  # seated: carried beside, with the hand
+    np.testing.assert_allclose(X_WO_now.translation(), X_WO.translation(), atol=1e-3)  # not moved
+    nominal = layout.grasp("right", "wiper").X_TcpObject
+    # held at its offset pose in the hand (the hand is 1 cm off its nominal grasp pose)
+    assert np.linalg.norm(X_TcpO.translation() - nominal.translation()) > 5e-3
+
+
+def test_a_grasp_closed_on_the_glued_note_leaves_every_bond_intact():
+    """Closing on the glued note 6 mm off its tab's grasp pose: nothing pulls the note, so no
+    bond breaks and the note is not torn (a grasp that seated the note in the hand moved it onto
+    the grasp pose within a step: 23–59 N on the bonds against a 20 N tear force)."""
+    events, arrays, X_WO, X_WO_now, _, _, _ = _grasp_off_the_pose(
+        "peel_note", "right", "note", [0.004, -0.003, 0.003])
+    [closed] = [float(e.split()[0][2:]) for e in events if "right grasps note" in e]
+    assert closed < 2.4
+    state = arrays["task_state"]  # [broken fraction, torn, total intact bond force]
+    assert state[:, 0].max() == 0.0 and state[:, 1].max() == 0.0
+    assert state[:, 2].max() < 10.0  # [N]: the arm's spring pulling toward its offset target (~3 N
+    # held), half the tear force at most
+    assert decode_status(arrays["right.safety_status"][-1]) is None, events
 
 
 def test_gripper_release_opens_a_held_grasp():

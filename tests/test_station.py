@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
@@ -81,8 +81,43 @@ def test_grasps_toggle_per_context_and_unknown_grasps_are_named(station):
     assert station.GetOutputPort("grasp_status").Eval(fresh)[1] == 0.0  # per Context
     with pytest.raises(KeyError, match="no grasp of 'board' by the right arm"):
         station.set_grasp(context, "right", "board", True)
-    with pytest.raises(KeyError, match="no grasp of 'board' by the right arm"):
-        station.seat_in_hand(context, "right", "board")
+
+
+def test_a_locked_grasp_holds_the_object_rigidly_where_it_was():
+    """Both arms go limp (no torque) holding their objects, the wiper locked 7 mm and 0.05 rad off
+    its grasp pose: as the arms fall and swing, each object keeps its pose in the hand."""
+    builder = DiagramBuilder()
+    station = builder.AddSystem(MakeBimanualStation(Scenario(seed=3)))
+    for arm in ARMS:
+        zero = builder.AddSystem(ConstantVectorSource(np.zeros(7)))
+        builder.Connect(zero.get_output_port(), station.GetInputPort(f"{arm}.actuation"))
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    plant, plant_context = station.plant, station.plant.GetMyMutableContextFromRoot(context)
+    wiper, hand = station.object_bodies["wiper"], station.hand_bodies["right"]
+    X_WTcp = station.layout.initial_tcp_poses["right"]
+    X_TcpO = RigidTransform(RollPitchYaw(0.05, 0.0, 0.0), [0.007, 0.0, 0.0]) @ station.layout.grasp(
+        "right", "wiper").X_TcpObject
+    plant.SetFreeBodyPose(plant_context, wiper, X_WTcp @ X_TcpO)  # the wiper in the right hand
+    station.initialize_grasps(context)
+    station.set_grasp(context, "right", "wiper", True)
+    X_HTcp = RigidTransform([0.0, 0.0, TCP_OFFSET])
+
+    def in_hand(arm, body):
+        return (plant.EvalBodyPoseInWorld(plant_context, station.hand_bodies[arm]) @ X_HTcp
+                ).inverse() @ plant.EvalBodyPoseInWorld(plant_context, body)
+
+    start = {"wiper": in_hand("right", wiper), "board": in_hand("left", station.object_bodies["board"])}
+    np.testing.assert_allclose(start["wiper"].GetAsMatrix34(), X_TcpO.GetAsMatrix34(), atol=1e-9)
+    hand_start = plant.EvalBodyPoseInWorld(plant_context, hand).translation()
+    simulator.AdvanceTo(0.3)
+    assert np.linalg.norm(plant.EvalBodyPoseInWorld(plant_context, hand).translation()
+                          - hand_start) > 0.05  # the arm fell
+    for name, arm in (("wiper", "right"), ("board", "left")):
+        now = in_hand(arm, station.object_bodies[name])
+        assert np.linalg.norm(now.translation() - start[name].translation()) < 1e-4, name
+        assert (now.rotation().inverse() @ start[name].rotation()).ToAngleAxis().angle() < 1e-3, name
 
 
 def _hand_contact_force(station, context) -> np.ndarray:

@@ -4,8 +4,8 @@ station's grasp constraints.
 A grasp is a constraint in the plant's Context (``BimanualStation.set_grasp``), which no system
 may change from inside the diagram; so the rollout advances the simulator in short slices and,
 between slices, closes a grasp when its arm's ``gripper_target`` is above 0.5 *and* the hand is
-at the grasp pose (within `grasp_tolerance`), the fingers seating the object in the hand
-(``BimanualStation.seat_in_hand``), and opens it when the command drops below 0.5.
+at the grasp pose (within `grasp_tolerance`: the fingers' capture range), locking the object
+where it is in the hand, and opens it when the command drops below 0.5.
 
 ``run_episode`` is the rollout an evaluation uses: it also injects a contact blow-up (a
 state change, like the grasps), detects one, ends the episode cleanly and logs the safe stops
@@ -57,7 +57,6 @@ def update_grasps(diagram, context, grasp_tolerance=(0.01, 0.1)) -> list[str]:
         if command and not held:
             dp, dr = grasp_pose_error(station, context, g.arm, g.object_name)
             if dp <= grasp_tolerance[0] and dr <= grasp_tolerance[1]:
-                station.seat_in_hand(context, g.arm, g.object_name)
                 station.set_grasp(context, g.arm, g.object_name, True)
                 events.append(f"t={context.get_time():.3f} {g.arm} grasps {g.object_name}")
         elif not command and held:

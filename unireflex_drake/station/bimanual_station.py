@@ -25,6 +25,7 @@ from ..tasks.disturbance import DisturbanceConfig, ExternalPush
 from .arm_sensors import ArmSensors
 from .wrist_sensors import WRENCHES, WristSensors
 from .object_contact_forces import ObjectContactForces
+from .grasp_constraint import GraspConstraint
 from .grasp_status import GraspStatus
 from .object_keypoints import ObjectKeypoints
 
@@ -36,10 +37,16 @@ _X_HAND_TCP = RigidTransform([0.0, 0.0, TCP_OFFSET])  # X_HandTcp: the TCP in th
 class StationConfig:
     """Plant, cell and sensor parameters (the task's objects come from its TaskLayout)."""
 
-    # Discrete MultibodyPlant step [s] and contact modelling (SAP is required for the grasps).
+    # Discrete MultibodyPlant step [s] and contact modelling: the SAP solver (the grasps are
+    # SAP constraints) with Castro's "lagged" convex approximation. Plain "sap" has the gliding
+    # artifact of every convex approximation of Coulomb friction: a sliding body separates at a
+    # normal velocity ∝ μ·slip, so the free chip box pushed sideways hopped and tumbled
+    # (z +2.5 cm, ω 13 rad/s) instead of sliding, and its measured friction varied from machine
+    # to machine (μ 0.35–0.49 against the plant's 0.41); lagged slides it at a = (F − μmg)/m to
+    # 0.5 % (tests/test_disturbance.py), at the same cost per step.
     time_step: float = 0.001
     contact_model: str = "hydroelastic_with_fallback"
-    discrete_contact_approximation: str = "sap"
+    discrete_contact_approximation: str = "lagged"
     # Arm bases at (0, ±arm_base_y, 0), facing +x: left at +y, right at −y [m].
     arm_base_y: float = 0.35
     # Std of the Gaussian noise on every keypoint coordinate [m] and its resampling period [s].
@@ -128,10 +135,10 @@ class BimanualStation(Diagram):
     ``disturbance_scale`` (1): the profile of the task's external push now (see
     ``tasks/disturbance.py``; `disturbance` = (its config, the drawn delay)).
 
-    Grasps are SAP weld constraints (see ``models/hand.py``). A new Context has every
-    constraint active: call ``initialize_grasps(context)`` before simulating, then
-    ``set_grasp`` to switch one at run time (``seat_in_hand`` first where the hand closes off
-    the exact grasp pose).
+    Grasps are SAP constraints that lock the object where it is in the hand when they close
+    (``grasp_constraint.py``). A new Context has every constraint active: call
+    ``initialize_grasps(context)`` before simulating, then ``set_grasp`` to switch one at run
+    time.
     """
 
     def __init__(self, config: StationConfig, layout: TaskLayout, joint_pd: bool = False,
@@ -155,11 +162,9 @@ class BimanualStation(Diagram):
         objects = {o.name: plant.GetBodyByName(o.name, parser.AddModelsFromString(o.sdf, "sdf")[0])
                    for o in layout.objects}
         self.object_bodies = objects
-        self._grasp_ids = {}
-        for g in layout.grasps:
-            self._grasp_ids[(g.arm, g.object_name)] = (plant.AddWeldConstraint(
-                self.hand_bodies[g.arm], _X_HAND_TCP @ g.X_TcpObject, objects[g.object_name],
-                RigidTransform()), g.active_at_start)
+        self._grasps = {(g.arm, g.object_name): (GraspConstraint(
+            plant, self.hand_bodies[g.arm], objects[g.object_name], _X_HAND_TCP), g.active_at_start)
+            for g in layout.grasps}
         if joint_pd:
             self._set_pd_gains(config)
         plant.Finalize()
@@ -303,43 +308,30 @@ class BimanualStation(Diagram):
         return self.plant.GetMyMutableContextFromRoot(context)
 
     def initialize_grasps(self, root_context):
-        """Sets every grasp to its layout's start status (`root_context`: of the whole diagram)."""
-        for (arm, name), (_, active) in self._grasp_ids.items():
+        """Sets every grasp to its layout's start status (`root_context`: of the whole diagram);
+        a grasp held from the start locks the object at its start pose in the hand."""
+        for (arm, name), (_, active) in self._grasps.items():
             self.set_grasp(root_context, arm, name, active)
 
     def set_grasp(self, context, arm: str, object_name: str, active: bool):
-        """Closes (True) or opens (False) `arm`'s grasp of `object_name` in this context."""
-        if (arm, object_name) not in self._grasp_ids:
+        """Closes (True) or opens (False) `arm`'s grasp of `object_name` in this context. Closing
+        locks the object where it is in the hand (``GraspConstraint``): nothing moves."""
+        if (arm, object_name) not in self._grasps:
             raise KeyError(f"no grasp of {object_name!r} by the {arm} arm; the layout has "
-                           f"{sorted(self._grasp_ids)}")
+                           f"{sorted(self._grasps)}")
         plant_context = self._plant_context(context)
-        self.plant.SetConstraintActiveStatus(
-            plant_context, self._grasp_ids[(arm, object_name)][0], bool(active))
-        held = any(self.plant.GetConstraintActiveStatus(plant_context, constraint)
-                   for (a, _), (constraint, _) in self._grasp_ids.items() if a == arm)
+        grasp = self._grasps[(arm, object_name)][0]
+        if active:
+            grasp.lock(self.plant, plant_context)
+        else:
+            grasp.release(self.plant, plant_context)
+        held = any(g.is_locked(self.plant, plant_context)
+                   for (a, _), (g, _) in self._grasps.items() if a == arm)
         self._grasp_status.set_held(self._grasp_status.GetMyMutableContextFromRoot(context),
                                    ARMS.index(arm), held)
 
-    def seat_in_hand(self, context, arm: str, object_name: str):
-        """Puts `object_name` at its grasp pose in `arm`'s hand, moving with the hand: what the
-        fingers do as they close on an object that lies within the grasp tolerance. Call it just
-        before ``set_grasp(…, True)`` when the hand is not exactly at the grasp pose: the weld
-        alone would pull the object the whole residual (up to a centimetre) within a solver step
-        or two, and yank the arm with it (a torque-rate spike of ~1e5 N·m/s, which no gripper
-        makes and which trips the safe stop)."""
-        X_TcpObject = self.layout.grasp(arm, object_name).X_TcpObject  # KeyError names it
-        plant, plant_context = self.plant, self._plant_context(context)
-        hand, body = self.hand_bodies[arm], self.object_bodies[object_name]
-        X_WH = plant.EvalBodyPoseInWorld(plant_context, hand)
-        X_WO = X_WH @ (_X_HAND_TCP @ X_TcpObject)  # the weld's frame on the hand
-        V_WO = plant.EvalBodySpatialVelocityInWorld(plant_context, hand).Shift(
-            X_WO.translation() - X_WH.translation())
-        plant.SetFreeBodyPose(plant_context, body, X_WO)
-        plant.SetFreeBodySpatialVelocity(plant_context, body, V_WO)
-
     def is_grasped(self, context, arm: str, object_name: str) -> bool:
-        return self.plant.GetConstraintActiveStatus(
-            self._plant_context(context), self._grasp_ids[(arm, object_name)][0])
+        return self._grasps[(arm, object_name)][0].is_locked(self.plant, self._plant_context(context))
 
     def load_setting(self, arm: str) -> tuple[float, np.ndarray] | None:
         """(mass [kg], centre of mass in the TCP frame [m]) of what `arm` holds from the start,
