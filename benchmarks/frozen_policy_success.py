@@ -1,25 +1,32 @@
-"""Phase I / Phase II success of each shipped frozen backbone, closed loop under fixed impedance
-(no reflex) — or, with ``--reflex``, the full UniReflex diagram with the reflex trained on it —
-on held-out seeds of every task.
+"""Phase I / Phase II success of each shipped frozen backbone on held-out seeds of every task,
+closed loop: under fixed impedance (the frozen policy alone), with UniReflex (``--reflex``), or
+both on the same seeds (``--compare``).
 
-    python benchmarks/frozen_policy_success.py [--checkpoints DIR] [--seeds 50] [--reflex]
-        [--seed0 2000] [--kinds dp flow wam] [--tasks ...] [--duration 12] [--workers 2]
-        [--json OUT.json]
-    python benchmarks/frozen_policy_success.py --load A.json B.json ...  # the table of saved runs
+    python benchmarks/frozen_policy_success.py [--compare | --reflex] [--seeds 50] [--seed0 2000]
+        [--kinds dp flow wam] [--tasks ...] [--duration 12] [--workers 2] [--override YAML]
+        [--ablations NAME ...] [--checkpoints DIR] [--json OUT.json] [--markdown OUT.md]
+    python benchmarks/frozen_policy_success.py --load A.json B.json ... [--markdown OUT.md]
 
-Seeds start at 2000 (the demonstrations use 0… and the demonstrator table 1000…). Prints the
-success counts with 95 % Wilson intervals, and per task the mean of the task's diagnostics
-(e.g. peak contact force, coverage) that show how Phase II goes wrong. ``--json`` also saves
-every episode's result (never over an existing file); ``--load`` prints the table of saved runs
-(e.g. seeds 2000–2024 and 2025–2049 of the same code), refusing an episode saved twice.
+Seeds start at 2000 (the demonstrations use 0…, the demonstrator table 1000…, validation
+2500…). Per (backbone, task) and diagram: Phase I and Phase II counts with 95 % Wilson
+intervals (Phase II counts a Phase I failure as a failure), safe stops per episode and their
+limits, F-err against the task's target force (paper Eq. 8 over the engaged contact: mean ±
+95 % interval over the episodes), and the wall time per episode; with ``--compare`` the change
+in Phase II. ``--override`` is a scenario override for every episode (disturbances, ranges,
+``{controllers: {vic: {k_max: 2000}}}``); ``--ablations`` adds a diagram per named
+``controllers.ablation`` (paper Table 2; Δ Phase II then against full UniReflex). ``--json`` saves every episode as it finishes (a
+killed run resumes from the same command: finished episodes are kept, never rerun) and writes
+the whole run at the end, never over an existing file; ``--load`` prints saved runs.
 """
 
 import argparse
 import json
+import math
 import os
 import sys
+import time
 from collections import defaultdict
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from functools import lru_cache
 from pathlib import Path
 
@@ -27,7 +34,11 @@ import numpy as np
 from tqdm import tqdm
 
 from unireflex_drake.checkpoints import checkpoint_path, reflex_checkpoint_path
+from unireflex_drake.controllers_config import ABLATIONS
 from unireflex_drake.tasks import TASKS
+
+DIAGRAMS = ("frozen", "unireflex")
+ABLATION = "ablation:"  # diagram name prefix of an ablation's rows
 
 
 @lru_cache(maxsize=None)
@@ -42,107 +53,184 @@ def _reflex(path: str, backbone_path: str):
     return load_reflex(path, _backbone(backbone_path))
 
 
-def _one(job):
-    kind, path, reflex_path, task, seed, duration = job
+def episode_override(seed: int, duration: float, override: str = "", ablation: str = "none") -> str:
+    """One episode's scenario override: `override` (YAML) with its seed, duration and (unless
+    "none") ``controllers.ablation``."""
+    import yaml
+
+    extra = yaml.safe_load(override) if override else {}
+    if not isinstance(extra or {}, dict):
+        raise ValueError(f"--override must be a YAML mapping, got {override!r}")
+    extra = {**(extra or {}), "seed": seed, "duration": duration}
+    if ablation != "none":
+        extra["controllers"] = {**(extra.get("controllers") or {}), "ablation": ablation}
+    return yaml.safe_dump(extra, default_flow_style=True).strip()
+
+
+def _one(job: dict) -> dict:
     import torch
     torch.set_num_threads(1)
     from unireflex_drake.evaluation import evaluate_episode
     from unireflex_drake.scenario import load_scenario
-    scenario = load_scenario(f"{task}_demo", override=f"{{seed: {seed}, duration: {duration}}}")
+
+    start = time.perf_counter()
     try:
-        reflex = None if reflex_path is None else _reflex(reflex_path, path)
-        return kind, task, seed, evaluate_episode(scenario, _backbone(path), reflex)
+        diagram = job["diagram"]
+        ablation = diagram[len(ABLATION):] if diagram.startswith(ABLATION) else "none"
+        scenario = load_scenario(f"{job['task']}_demo", override=episode_override(
+            job["seed"], job["duration"], job["override"], ablation))
+        reflex = None if job["diagram"] == "frozen" else _reflex(job["reflex"], job["backbone"])
+        result = evaluate_episode(scenario, _backbone(job["backbone"]), reflex)
     except Exception as error:  # noqa: BLE001 - a failed rollout is a failed episode, reported
-        return kind, task, seed, {"phase_I": 0.0, "phase_II": 0.0, "error": repr(error)[:200]}
+        result = {"phase_I": 0.0, "phase_II": 0.0, "error": repr(error)[:300],
+                  "wall_s": time.perf_counter() - start}
+    return {**{k: job[k] for k in ("kind", "task", "seed", "diagram")}, "result": result}
 
 
-def print_table(results: dict, title: str) -> None:
-    """results: {(kind, task): [(seed, result dict), ...]} -> the success table on stdout."""
+def _mean_interval(values) -> str:
+    values = np.asarray([v for v in values if v is not None and math.isfinite(v)], float)
+    if not len(values):
+        return "—"
+    half = 1.96 * values.std(ddof=1) / math.sqrt(len(values)) if len(values) > 1 else float("nan")
+    return f"{values.mean():.2f} ± {half:.2f}"
+
+
+def table(episodes: list[dict]) -> str:
+    """The Markdown table of saved episodes (module docstring)."""
     from unireflex_drake.evaluation import wilson_interval
 
-    print(f"\n{title}")
-    print(f"{'backbone':8s} {'task':14s} {'n':>3s} {'Phase I':>22s} {'Phase II':>22s}  diagnostics")
-    for (kind, task), rows in results.items():
-        n = len(rows)
-        cells = []
-        for phase in ("phase_I", "phase_II"):
-            k = int(sum(r[phase] for _, r in rows))
-            lo, hi = wilson_interval(k, n)
-            cells.append(f"{k:3d}/{n} {100 * k / n:5.1f}% [{100 * lo:3.0f},{100 * hi:3.0f}]")
-        keys = [key for key in rows[0][1] if key not in ("phase_I", "phase_II", "error")]
-        diagnostics = ", ".join(f"{key} {np.mean([r.get(key, np.nan) for _, r in rows]):.3g}"
-                                for key in keys)
-        print(f"{kind:8s} {task:14s} {n:3d} {cells[0]:>22s} {cells[1]:>22s}  {diagnostics}")
-    for (kind, task), rows in results.items():
-        for seed, r in rows:
-            if "error" in r:
-                print(f"error: {kind} {task} seed {seed}: {r['error']}")
+    cells = defaultdict(list)
+    for e in episodes:
+        cells[(e["kind"], e["task"], e["diagram"])].append(e["result"])
+    kinds = list(dict.fromkeys(e["kind"] for e in episodes))
+    tasks = [t for t in TASKS if any(e["task"] == t for e in episodes)]
+    diagrams = [*DIAGRAMS, *sorted({e["diagram"] for e in episodes} - set(DIAGRAMS))]
+    lines = ["| backbone | task | diagram | n | Phase I | Phase II | Δ Phase II (vs frozen; "
+             "an ablation vs UniReflex) | safe stops / ep. "
+             "(limits) | F-err | contact force [N] | wall s / ep. |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for kind in kinds:
+        for task in tasks:
+            rates = {}
+            for diagram in diagrams:
+                rows = cells.get((kind, task, diagram))
+                if not rows:
+                    continue
+                n = len(rows)
+                out = []
+                for phase in ("phase_I", "phase_II"):
+                    k = int(sum(r.get(phase, 0.0) for r in rows))
+                    lo, hi = wilson_interval(k, n)
+                    out.append(f"{k}/{n} {100 * k / n:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]")
+                    rates[(diagram, phase)] = k / n
+                reference = "unireflex" if diagram.startswith(ABLATION) else "frozen"
+                delta = (f"{100 * (rates[(diagram, 'phase_II')] - rates[(reference, 'phase_II')]):+.0f}"
+                         if diagram != reference and (reference, "phase_II") in rates else "")
+                limits = defaultdict(int)
+                for r in rows:
+                    for trip in r.get("trips", []):
+                        limits[trip.split(":")[1]] += 1
+                stops = sum(r.get("safety_stops", 0.0) for r in rows) / n
+                named = ", ".join(f"{limit} {count}" for limit, count in sorted(limits.items()))
+                errors = sum("error" in r for r in rows)
+                lines.append(
+                    f"| {kind} | {task} | {diagram} | {n} | {out[0]} | {out[1]} | {delta} | "
+                    f"{stops:.2f}{f' ({named})' if named else ''} | "
+                    f"{_mean_interval(r.get('F_err') for r in rows)} | "
+                    f"{_mean_interval(r.get('contact_force_N') for r in rows)} | "
+                    f"{np.mean([r.get('wall_s', np.nan) for r in rows]):.1f}"
+                    f"{f' ({errors} errors)' if errors else ''} |")
+    return "\n".join(lines)
 
 
-def load_runs(paths: list[str]) -> tuple[dict, str]:
-    """The union of saved runs (``--json`` files) and their title; raises ValueError naming an
-    episode that two files hold, or files of different titles (frozen vs UniReflex)."""
-    results, seen, titles = defaultdict(list), {}, set()
+def load_runs(paths: list[str]) -> list[dict]:
+    """The union of saved runs; raises ValueError naming an episode two files hold."""
+    episodes, seen = [], {}
     for path in paths:
-        run = json.loads(Path(path).read_text())
-        titles.add(run["title"])
-        for e in run["episodes"]:
-            key = (e["kind"], e["task"], e["seed"])
+        for e in json.loads(Path(path).read_text())["episodes"]:
+            key = (e["kind"], e["task"], e["seed"], e.get("diagram", "frozen"))
             if key in seen:
                 raise ValueError(f"{key} is in both {seen[key]} and {path}")
             seen[key] = path
-            results[e["kind"], e["task"]].append((e["seed"], e["result"]))
-    if len(titles) > 1:
-        raise ValueError(f"the runs are of different diagrams: {sorted(titles)}")
-    for rows in results.values():
-        rows.sort(key=lambda row: row[0])
-    return dict(results), titles.pop()
+            episodes.append({**e, "diagram": key[3]})
+    return episodes
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoints", default=None,
-                        help="folder of {kind}.safetensors (default: the shipped checkpoints)")
-    parser.add_argument("--reflex", action="store_true",
-                        help="UniReflex: add the reflex trained on each backbone (reflex_{kind}.safetensors)")
+                        help="folder of {kind}.safetensors and reflex_{kind}.safetensors "
+                             "(default: the shipped checkpoints)")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--reflex", action="store_true", help="UniReflex only")
+    mode.add_argument("--compare", action="store_true", help="frozen and UniReflex, same seeds")
     parser.add_argument("--kinds", nargs="+", default=["dp", "flow", "wam"])
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
     parser.add_argument("--seeds", type=int, default=50)
     parser.add_argument("--seed0", type=int, default=2000)
     parser.add_argument("--duration", type=float, default=12.0)
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
-    parser.add_argument("--json", default=None, help="also save every episode's result here")
+    parser.add_argument("--override", default="", help="a scenario override for every episode")
+    parser.add_argument("--ablations", nargs="+", default=[], choices=sorted(ABLATIONS),
+                        help="also run UniReflex under each of these controllers.ablation values")
+    parser.add_argument("--json", default=None, help="save every episode's result here")
+    parser.add_argument("--markdown", default=None, help="also write the table here")
     parser.add_argument("--load", nargs="+", default=None, metavar="JSON",
                         help="print the table of saved runs instead of running")
     args = parser.parse_args()
     if args.load:
-        print_table(*load_runs(args.load))
+        text = table(load_runs(args.load))
+        print(text)
+        if args.markdown:
+            from unireflex_drake.io import atomic_write_bytes
+            atomic_write_bytes(args.markdown, (text + "\n").encode())
         return
     if args.json and Path(args.json).exists():
         parser.error(f"{args.json} exists; choose another --json path")
-    paths = {k: str(checkpoint_path(k) if args.checkpoints is None
-                    else Path(args.checkpoints) / f"{k}.safetensors") for k in args.kinds}
-    reflexes = {k: (str(reflex_checkpoint_path(k) if args.checkpoints is None
-                        else Path(args.checkpoints) / f"reflex_{k}.safetensors") if args.reflex else None)
-                for k in args.kinds}
-    missing = [p for p in [*paths.values(), *reflexes.values()] if p and not Path(p).exists()]
+    folder = None if args.checkpoints is None else Path(args.checkpoints)
+    paths = {k: str(checkpoint_path(k) if folder is None else folder / f"{k}.safetensors")
+             for k in args.kinds}
+    diagrams = DIAGRAMS if args.compare else (("unireflex",) if args.reflex else ("frozen",))
+    diagrams += tuple(f"{ABLATION}{name}" for name in args.ablations if name != "none")
+    reflexes = {k: str(reflex_checkpoint_path(k) if folder is None
+                       else folder / f"reflex_{k}.safetensors") for k in args.kinds}
+    needed = list(paths.values()) + ([*reflexes.values()] if diagrams != ("frozen",) else [])
+    missing = [p for p in needed if not Path(p).exists()]
     if missing:
         parser.error(f"no checkpoint at {missing} (python -m unireflex_drake.checkpoints.regenerate, "
                      f"regenerate_reflex)")
-    jobs = [(k, paths[k], reflexes[k], t, args.seed0 + i, args.duration) for k in args.kinds
-            for t in args.tasks for i in range(args.seeds)]
-    results = defaultdict(list)
-    with ProcessPoolExecutor(args.workers) as pool:
-        for kind, task, seed, result in tqdm(pool.map(_one, jobs), total=len(jobs),
-                                             desc="rollouts"):
-            results[kind, task].append((seed, result))
-    title = "UniReflex" if args.reflex else "frozen backbone under fixed impedance"
+    jobs = [dict(kind=k, backbone=paths[k], reflex=reflexes[k], task=t, seed=args.seed0 + i,
+                 duration=args.duration, diagram=d, override=args.override)
+            for k in args.kinds for t in args.tasks for i in range(args.seeds) for d in diagrams]
+    partial = Path(f"{args.json}.partial.jsonl") if args.json else None
+    done = []
+    if partial is not None and partial.exists():  # resume: keep what finished
+        done = [json.loads(line) for line in partial.read_text().splitlines() if line.strip()]
+        finished = {(e["kind"], e["task"], e["seed"], e["diagram"]) for e in done}
+        jobs = [j for j in jobs if (j["kind"], j["task"], j["seed"], j["diagram"]) not in finished]
+        print(f"resuming: {len(done)} episodes already in {partial}, {len(jobs)} to go")
+    start = time.perf_counter()
+    episodes = list(done)
+    with ProcessPoolExecutor(args.workers) as pool, tqdm(total=len(jobs), desc="rollouts") as bar:
+        for future in as_completed([pool.submit(_one, job) for job in jobs]):
+            episode = future.result()
+            episodes.append(episode)
+            if partial is not None:
+                with partial.open("a") as f:  # one line per finished episode, flushed
+                    f.write(json.dumps(episode) + "\n")
+            bar.update()
+    wall = time.perf_counter() - start
+    episodes.sort(key=lambda e: (e["kind"], e["task"], e["seed"], e["diagram"]))
+    text = table(episodes)
+    print(text)
+    print(f"\n{len(jobs)} episodes in {wall / 60:.1f} min on {args.workers} workers")
     if args.json:
         from unireflex_drake.io import atomic_write_json
-        atomic_write_json(args.json, {"title": title, "command": sys.argv, "episodes": [
-            {"kind": kind, "task": task, "seed": seed, "result": result}
-            for (kind, task), rows in results.items() for seed, result in rows]})
-    print_table(results, title)
+        atomic_write_json(args.json, {"command": sys.argv, "wall_s": wall, "episodes": episodes})
+        partial.unlink(missing_ok=True)
+    if args.markdown:
+        from unireflex_drake.io import atomic_write_bytes
+        atomic_write_bytes(args.markdown, (text + "\n").encode())
 
 
 if __name__ == "__main__":

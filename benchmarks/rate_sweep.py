@@ -69,7 +69,8 @@ def main():
         if not path.exists():
             result = train_stage2(Stage2Config(backbone=backbone, data=str(store), out=str(path),
                                                cache_dir=str(out / "cache"), epochs=args.epochs,
-                                               reflex_period=1.0 / rate, tasks=[args.task]))
+                                               override=f"{{controllers: {{reflex: {{period: {1.0 / rate!r}}}}}}}",
+                                               tasks=[args.task]))
             print(f"{path}: test F_rel_L1 {result.metrics['all']['F_rel_L1']:.3f}, "
                   f"phi_cos {result.metrics['all']['phi_cos']:.3f}")
         reflexes[rate] = str(path)

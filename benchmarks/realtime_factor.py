@@ -66,8 +66,7 @@ def unireflex_diagram(scenario):
     reflex = make_reflex_network(scenario, backbone)
     out_mean, out_std = np.zeros(REFLEX_OUTPUT_DIM), np.ones(REFLEX_OUTPUT_DIM)
     for arm in ARMS:
-        out_mean[REFLEX_SLICES[arm]["x_reflex"]] = pose_from_transform(targets[arm])
-        out_std[REFLEX_SLICES[arm]["x_reflex"]] = 1e-4
+        out_std[REFLEX_SLICES[arm]["delta_x"]] = 1e-4
         out_std[REFLEX_SLICES[arm]["F_ref"]] = 1e-3
     out_mean[REFLEX_SLICES["right"]["F_ref"]] = -PUSH * n
     reflex.set_normalizer(np.zeros(reflex.feedback_dim), np.ones(reflex.feedback_dim),

@@ -56,6 +56,7 @@ def measure(row: str, mode: str, batch: int, fast_steps: int, repeats: int, devi
     import torch
 
     from unireflex_drake.networks.conditioning import OBS_DIM
+    from unireflex_drake.networks.reflex_feedback import FEEDBACK_DIM
     from unireflex_drake.networks.reflex_gru import REFLEX_OUTPUT_DIM, ReflexGRU
     from unireflex_drake.networks.registry import make_backbone
     from unireflex_drake.training.stage2 import freeze, reflex_loss
@@ -64,7 +65,7 @@ def measure(row: str, mode: str, batch: int, fast_steps: int, repeats: int, devi
     torch.manual_seed(0)
     kind, overrides = ROWS[row]
     backbone = make_backbone(kind, overrides).to(device)
-    reflex = ReflexGRU(latent_dim=backbone.latent_dim, horizon=backbone.horizon, feedback_dim=42,
+    reflex = ReflexGRU(latent_dim=backbone.latent_dim, horizon=backbone.horizon, feedback_dim=FEEDBACK_DIM,
                        max_fast_steps=max(fast_steps, backbone.horizon * 10)).to(device)
     g = torch.Generator().manual_seed(1)
     rand = lambda *shape: torch.randn(*shape, generator=g).to(device)
@@ -76,9 +77,10 @@ def measure(row: str, mode: str, batch: int, fast_steps: int, repeats: int, devi
         data["future_obs_mask"] = torch.ones(batch, len(offsets), dtype=torch.bool, device=device)
     n = fast_steps
     target = torch.rand(batch, n, REFLEX_OUTPUT_DIM, generator=g).to(device)
-    fast = {"pose0": rand(batch, 18), "feedback": rand(batch, n, 42), "target": target,
+    fast = {"pose0": rand(batch, 18), "feedback": rand(batch, n, FEEDBACK_DIM), "target": target,
             "mask": torch.ones(batch, n, dtype=torch.bool, device=device),
-            "contact": torch.ones(batch, n, dtype=torch.bool, device=device)}
+            "gate": torch.ones(batch, n, 2, device=device),
+            "force_scale": torch.ones(batch, device=device)}
     weights = {"pose": 1.0, "force": 1.0, "stiffness": 0.5}
 
     if mode == "reflex":

@@ -74,27 +74,27 @@ def synthetic_episodes(tasks=(("wipe_incline", 5), ("plug_charger", 3)), per_tas
 
 
 STAGE2_STORE_FIELDS = {"time": (), "phase": (), "keypoints": None, "x_slave": (2, 9), "x_master": (2, 9),
-                       "gripper": (2,), "wrench": (2, 6), "tcp_velocity": (2, 6), "F_intent": (2, 3),
+                       "gripper": (2,), "wrench": (2, 6), "delta_x": (2, 3), "F_intent": (2, 3),
                        "K_label": (2, 3, 3)}
+NO_HELD_MASS = {"wipe_incline": {"left": 0.0, "right": 0.0}, "plug_charger": {"left": 0.0, "right": 0.0}}
 
 
 def with_stage2_fields(episode: Episode, epsilon: float = 0.05) -> Episode:
     """`episode` plus the Stage II fields: contact (phase 2) in the second half, where each arm
-    pushes F_intent = (2 + 3 sin t)·n along a per-episode unit normal n and its wrist reads the
-    reaction −F_intent (+ noise); TCP velocity from the slave path; K_label = diag(|n|) + εI."""
+    pushes F_intent = (4 + 3 sin 3t)·n along a per-episode unit normal n and its wrist reads the
+    reaction −F_intent (+ noise); Δx = x_master − x_slave; K_label = diag(|n|) + εI."""
     a = dict(episode.arrays)
     t, n = a["time"], len(a["time"])
     rng = np.random.default_rng([episode.seed, 7])
     normal = rng.normal(size=(2, 3))
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
     contact = t >= t[n // 2]
-    magnitude = np.where(contact, 2.0 + 3.0 * np.sin(2 * t), 0.0)  # (N,)
+    magnitude = np.where(contact, 4.0 + 3.0 * np.sin(3 * t), 0.0)  # (N,): in and out of contact
     a["phase"] = np.where(contact, 2.0, 1.0)
     a["F_intent"] = magnitude[:, None, None] * normal[None]  # (N, 2, 3)
     a["wrench"] = np.zeros((n, 2, 6))
     a["wrench"][:, :, 3:] = -a["F_intent"] + 0.05 * rng.normal(size=(n, 2, 3))
-    a["tcp_velocity"] = np.zeros((n, 2, 6))
-    a["tcp_velocity"][:, :, 3:] = np.gradient(a["x_slave"][:, :, :3], t, axis=0)
+    a["delta_x"] = a["x_master"][:, :, :3] - a["x_slave"][:, :, :3]
     K = np.abs(normal)[:, :, None] * np.eye(3) + epsilon * np.eye(3)  # (2, 3, 3)
     a["K_label"] = np.repeat(K[None], n, axis=0)
     return Episode(episode.task, episode.id, a, dict(episode.attrs))

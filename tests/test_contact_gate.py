@@ -436,12 +436,14 @@ def test_ports_names_sizes_and_name():
     assert gate.GetInputPort("inhibit").size() == 1
     assert [(gate.get_output_port(i).get_name(), gate.get_output_port(i).size())
             for i in range(gate.num_output_ports())] == [
-        ("gate", 1), ("in_contact", 1), ("filtered_force", 1)]
+        ("gate", 1), ("contact_force", 3), ("in_contact", 1), ("filtered_force", 1)]
     assert not gate.HasAnyDirectFeedthrough()
     context = gate.CreateDefaultContext()
-    assert context.num_discrete_state_groups() == 2  # the state, and g (a state output port)
+    # the state, g and the low-passed contact force (both state output ports)
+    assert context.num_discrete_state_groups() == 3
     assert context.get_discrete_state(0).size() == STATE_SIZE == 6
     assert context.get_discrete_state(1).size() == 1
+    assert context.get_discrete_state(2).size() == 3
     assert gate.GetUniquePeriodicDiscreteUpdateAttribute().period_sec() == H
     assert ContactGate(ContactGateParams(period=0.002)).GetUniquePeriodicDiscreteUpdateAttribute(
         ).period_sec() == 0.002

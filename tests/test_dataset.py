@@ -149,11 +149,12 @@ def test_round_trip_after_interrupt_is_bit_for_bit(store_path, reference):
     assert list(starts) == list(range(0, len(ref["time"]), 80))
     item = stage2[int(np.flatnonzero(stage2.index[:, 0] == 1)[2])]
     window = slice(160, 320)
-    assert np.array_equal(item["x_reflex"], ref["x_slave"][window])
+    assert np.array_equal(item["x_slave"], ref["x_slave"][window])
     assert np.array_equal(item["obs"], observation(ref)[[160]])
-    assert np.array_equal(item["F_ref"], ref["F_intent"][window])
+    assert np.array_equal(item["F_intent"], ref["F_intent"][window])
+    assert np.array_equal(item["delta_x"], ref["delta_x"][window])
     assert np.array_equal(item["K_label"], ref["K_label"][window])
-    assert np.array_equal(item["wrench"], ref["wrench"][window])
+    assert np.array_equal(item["gripper"], ref["gripper"][window])
     assert np.array_equal(item["pose0"], ref["x_slave"][160].ravel())
     assert item["mask"].all()
     # The observation is the station's `observation` port layout (what ChunkPolicy reads).
@@ -303,14 +304,13 @@ def test_window_padding_and_masks():
     assert s2.index[:, 1].tolist() == [0, 10, 20]
     item = s2[1]
     assert item["mask"].tolist() == [True] * 15 + [False] * 5
-    assert np.array_equal(item["F_ref"], episode.arrays["F_intent"][np.minimum(np.arange(10, 30), n - 1)])
-    assert s2.stack()["x_reflex"].shape == (3, 20, 2, 9)
+    assert np.array_equal(item["F_intent"], episode.arrays["F_intent"][np.minimum(np.arange(10, 30), n - 1)])
+    assert s2.stack()["x_slave"].shape == (3, 20, 2, 9)
     s2 = Stage2Windows([episode], horizon=4, action_period=0.05, execute_steps=2,
-                       pose_target="x_master", latency=0.03, lookahead=0.02)  # D = 3, ahead 2
-    assert np.array_equal(s2[1]["x_reflex"], episode.arrays["x_master"][np.minimum(np.arange(12, 32), n - 1)])
+                       latency=0.03)  # D = 3
     assert np.array_equal(s2[1]["obs"], obs[[7]]) and np.array_equal(s2[0]["obs"], obs[[0]])
-    with pytest.raises(ValueError, match="pose_target"):
-        Stage2Windows([episode], pose_target="x_desired")
+    with pytest.raises(ValueError, match="latency"):
+        Stage2Windows([episode], latency=-0.01)
     with pytest.raises(ValueError, match="not a whole number"):
         Stage1Windows([episode], action_period=0.013)
     assert ARMS == STATION_ARMS

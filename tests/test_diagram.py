@@ -9,7 +9,9 @@ import pytest
 import torch
 from pydrake.systems.analysis import Simulator
 
-from unireflex_drake.diagram import FEEDBACK_DIM, MakeUniReflexDiagram, make_reflex_network
+from unireflex_drake.controllers_config import ABLATIONS
+from unireflex_drake.diagram import MakeUniReflexDiagram, make_reflex_network
+from unireflex_drake.networks.reflex_feedback import FEEDBACK_DIM
 from unireflex_drake.graphviz import example_diagrams, render_svg
 from unireflex_drake.networks import MlpChunkBackbone
 from unireflex_drake.scenario import load_scenario
@@ -129,3 +131,85 @@ def test_without_a_reflex_the_vics_hold_fixed_impedance_on_the_chunk():
         assert vic.GetInputPort("gate").Eval(vic_context)[0] == 0.0
         np.testing.assert_array_equal(vic.GetOutputPort("stiffness").Eval(vic_context)[3:],
                                       scenario.controllers.vic.k_base)
+
+
+@pytest.mark.parametrize("ablation", sorted(ABLATIONS))
+def test_each_ablation_wires_what_it_says_into_the_vics(scenario, ablation):
+    """With the GRU's held outputs and the gates' g set to known values, each VIC's inputs are
+    the composition ``controllers.ablation`` names (controllers_config.ABLATIONS)."""
+    from dataclasses import replace
+
+    from unireflex_drake.networks.reflex_gru import REFLEX_OUTPUT_DIM, REFLEX_SLICES
+    from unireflex_drake.tasks import TASKS
+
+    case = replace(scenario, controllers=replace(scenario.controllers, ablation=ablation)).validate()
+    backbone = small_backbone()
+    diagram = MakeUniReflexDiagram(case, backbone, make_reflex_network(case, backbone))
+    context = diagram.CreateDefaultContext()
+    diagram.ExecuteInitializationEvents(context)
+    outputs = np.zeros(REFLEX_OUTPUT_DIM)
+    emitted = {}
+    for a, arm in enumerate(("left", "right")):
+        sl = REFLEX_SLICES[arm]
+        emitted[arm] = dict(delta_x=np.array([0.01, -0.02, 0.03]) * (a + 1),
+                            F_ref=np.array([1.0, -2.0, 3.0]) * (a + 1),
+                            Phi_K=np.array([0.2, 0.4, 0.6]) + 0.1 * a)
+        for name, value in emitted[arm].items():
+            outputs[sl[name]] = value
+        gate = diagram.GetSubsystemByName(f"{arm}_gate")
+        gate.GetMyMutableContextFromRoot(context).get_mutable_discrete_state(1).SetFromVector([0.5])
+    gru = diagram.GetSubsystemByName("gru_reflex")
+    gru.SetOutputs(gru.GetMyMutableContextFromRoot(context), outputs)
+
+    vic_params = case.controllers.vic
+    phi_base = (np.asarray(vic_params.k_base) - vic_params.k_min) / (vic_params.k_max - vic_params.k_min)
+    cfg = getattr(case, case.task)
+    station = diagram.GetSubsystemByName("station")
+    script = TASKS[case.task].teleop_script(station.layout, cfg, case.teleop)
+    for arm in ("left", "right"):
+        vic = diagram.GetSubsystemByName(f"{arm}_vic")
+        vic_context = vic.GetMyContextFromRoot(context)
+        read = {name: vic.GetInputPort(name).Eval(vic_context).copy()
+                for name in ("pose_target", "x_reflex", "F_ref", "Phi_K", "gate")}
+        out = emitted[arm]
+        offset = np.zeros(9)
+        if ablation not in ("chunk_target", "wrench_only", "manual"):
+            offset[:3] -= out["delta_x"]
+        if ablation == "delta_x_force":
+            offset[:3] += out["F_ref"] / np.asarray(vic_params.k_base)
+        np.testing.assert_allclose(read["x_reflex"], read["pose_target"] + offset, atol=1e-12)
+        F = out["F_ref"]
+        if ablation in ("no_force", "delta_x_force"):
+            F = np.zeros(3)
+        elif ablation == "manual":
+            F = (-cfg.target_force * np.asarray(script.contact_axis) if arm == script.contact_arm
+                 else np.zeros(3))
+        np.testing.assert_allclose(read["F_ref"], F, atol=1e-12)
+        phi = {"fixed_stiffness": phi_base, "wrench_only": phi_base, "delta_x_force": phi_base,
+               "manual": phi_base, "isotropic": np.ones(3)}.get(ablation, out["Phi_K"])
+        np.testing.assert_allclose(read["Phi_K"], phi, atol=1e-12)
+        assert read["gate"][0] == (1.0 if ablation == "ungated" else 0.5)
+        assert vic.GetInputPort("contact_force").HasValue(vic_context)
+
+
+def test_a_reflex_deployed_off_its_contract_is_refused_naming_both_values(scenario):
+    from dataclasses import replace
+
+    from unireflex_drake.diagram import reflex_contract
+
+    backbone = small_backbone()
+    reflex = make_reflex_network(scenario, backbone)
+    reflex.contract = reflex_contract(scenario, backbone)
+    MakeUniReflexDiagram(scenario, backbone, reflex)  # on contract: builds
+    c = scenario.controllers
+    slower = replace(scenario, controllers=replace(c, policy=replace(c.policy, latency=0.05))).validate()
+    with pytest.raises(ValueError, match=r"controllers.policy.latency = 0.1; the scenario and "
+                                         r"backbone give 0.05"):
+        MakeUniReflexDiagram(slower, backbone, reflex)
+    MakeUniReflexDiagram(slower, backbone, reflex, allow_contract=("latency",))  # on purpose
+    other_gate = replace(scenario, controllers=replace(c, gate=replace(c.gate, force_on=5.0))).validate()
+    with pytest.raises(ValueError, match=r"controllers.gate.force_on = 3.0; the scenario has 5.0"):
+        MakeUniReflexDiagram(other_gate, backbone, reflex)
+    reflex.contract = {**reflex.contract, "x_reflex": "measured pose + delta"}
+    with pytest.raises(ValueError, match="x_reflex composition"):
+        MakeUniReflexDiagram(scenario, backbone, reflex)

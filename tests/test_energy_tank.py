@@ -85,7 +85,7 @@ def stored_energy_under_sweep(tank: EnergyTankConfig, offset=0.04, duration=1.0)
     sweep = builder.AddSystem(SquareWave(0.1))
     builder.Connect(sweep.get_output_port(), vic.GetInputPort("Phi_K"))
     for name, value in dict(pose_target=target, x_reflex=target, F_ref=np.zeros(3),
-                            gate=[1.0]).items():
+                            gate=[1.0], contact_force=np.zeros(3)).items():
         builder.Connect(builder.AddSystem(ConstantVectorSource(np.asarray(value, float)))
                         .get_output_port(), vic.GetInputPort(name))
     builder.Connect(plant.get_state_output_port(arm), vic.GetInputPort("state"))

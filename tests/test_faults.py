@@ -164,8 +164,9 @@ def test_overrun_needs_room_before_the_next_chunk():
 
 
 # --- the reflex --------------------------------------------------------------------------------
-# The left hand holds the board from the start: with a low force_on its gate opens at once.
-EARLY_GATE = ", controllers: {gate: {force_on: 1.0, force_off: 0.5, debounce_on: 0.0, arm_after: 0.0}}"
+# The reflex's outputs reach the VICs from t = 0 (the gates read the held board's weight as no
+# contact: a load-compensated gate would not open before the wiper touches it).
+EARLY_GATE = ", controllers: {ablation: ungated}"
 
 
 @pytest.mark.parametrize("mode", ["nan", "out_of_range"])

@@ -64,3 +64,24 @@ def test_arming_times_are_validated():
         ContactGateParams(arm_after=-1.0)
     with pytest.raises(ValueError, match="grasp_settle"):
         ContactGateParams(grasp_settle=float("nan"))
+
+
+def test_contact_force_output_is_the_low_passed_force_with_the_held_load_taken_out():
+    """The VIC's bound on F_ref reads this port: while held, the 4.9 N of a held 0.5 kg object is
+    not contact; y_k = y_{k-1} + α(f_k − y_{k-1}) reaches f·(1 − (1 − α)^k) after k updates."""
+    p = ContactGateParams(filter_time_constant=0.01)
+    held_weight = (0.0, 0.0, -4.905)
+    gate = ContactGate(p, arming=True, held_weight=held_weight)
+    context = gate.CreateDefaultContext()
+    force = np.array([3.0, -1.0, -4.905 + 2.0])  # 2 N of contact on top of the held weight
+    gate.GetInputPort("wrench").FixValue(context, np.r_[np.zeros(3), force])
+    gate.GetInputPort("held").FixValue(context, [1.0])
+    simulator = Simulator(gate, context)
+    simulator.AdvanceTo(0.0205)  # updates at 0, 1, …, 20 ms: 21 of them
+    alpha = -np.expm1(-p.period / p.filter_time_constant)
+    expected = (force - held_weight) * (1.0 - (1.0 - alpha) ** 21)
+    np.testing.assert_allclose(gate.GetOutputPort("contact_force").Eval(context), expected,
+                               rtol=1e-12)
+    gate.GetInputPort("held").FixValue(context, [0.0])  # released: the whole reading is contact
+    simulator.AdvanceTo(0.5)
+    np.testing.assert_allclose(gate.GetOutputPort("contact_force").Eval(context), force, atol=1e-9)

@@ -28,8 +28,8 @@ def fix(system, ctx, z, count, feedback, pose):
 
 
 def outputs(system, ctx) -> np.ndarray:
-    """(30,) stored output, assembled from the per-arm ports in the network's layout."""
-    out = np.zeros(30)
+    """(18,) stored output, assembled from the per-arm ports in the network's layout."""
+    out = np.zeros(18)
     for arm, fields in REFLEX_SLICES.items():
         for field, sl in fields.items():
             out[sl] = system.GetOutputPort(f"{arm}.{field}").Eval(ctx)
@@ -110,7 +110,7 @@ def test_port_sizes_and_no_feedthrough():
     assert inputs == {"z": T * H, "chunk_count": 1, "feedback": F, "pose": P}
     sizes = {gru.get_output_port(i).get_name(): gru.get_output_port(i).size()
              for i in range(gru.num_output_ports())}
-    assert sizes == {"left.x_reflex": 9, "left.F_ref": 3, "left.Phi_K": 3, "right.x_reflex": 9,
+    assert sizes == {"left.delta_x": 3, "left.F_ref": 3, "left.Phi_K": 3, "right.delta_x": 3,
                      "right.F_ref": 3, "right.Phi_K": 3, "hidden_state": HID}
     assert not gru.HasAnyDirectFeedthrough()
 

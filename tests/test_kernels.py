@@ -97,11 +97,12 @@ def test_rotation_kernels_match_drake():
 
 def test_reflex_step_equals_the_torch_step():
     torch.manual_seed(0)
-    net = ReflexGRU(latent_dim=32, horizon=4, feedback_dim=42, hidden_dim=48,
-                    fast_steps_per_action=3, pose_feedback_columns=list(range(12, 30))).eval()
-    phi = net.phi_mask
-    net.set_normalizer(torch.randn(42), torch.rand(42) + 0.5, torch.randn(30) * ~phi,
-                       torch.where(phi, torch.ones(30), torch.rand(30) + 0.5))
+    net = ReflexGRU(latent_dim=32, horizon=4, feedback_dim=20, hidden_dim=48,
+                    fast_steps_per_action=3).eval()
+    phi, bounded = net.phi_mask, net.bounded_mask
+    net.set_normalizer(torch.randn(20), torch.rand(20) + 0.5,
+                       torch.randn(18) * ~phi * torch.where(bounded, 0.01, 1.0),
+                       torch.where(phi, torch.ones(18), torch.rand(18) * torch.where(bounded, 0.01, 1.0) + 1e-3))
     weights = ReflexStepWeights(**net.step_weights())
     z, pose = torch.randn(1, 4, 32), torch.randn(1, 18)
     G, D = net.chunk_tables(z)
@@ -109,9 +110,9 @@ def test_reflex_step_equals_the_torch_step():
     with torch.no_grad():
         h = net.initial_hidden(z, pose)
         h_kernel = h[0].numpy().astype(np.float64)
-        out, h_next = np.empty(30), np.empty(48)
+        out, h_next = np.empty(18), np.empty(48)
         for t in range(net.max_fast_steps + 3):  # past the tables' last row too
-            feedback = torch.randn(1, 42)
+            feedback = torch.randn(1, 20)
             expected, h = net.step(z, feedback, torch.tensor([t]), h)
             reflex_step(weights, G, D, feedback[0].double().numpy(), t, h_kernel, out, h_next)
             np.testing.assert_allclose(out, expected[0].numpy(), atol=1e-5, rtol=1e-5)

@@ -1,5 +1,6 @@
 """The torch networks: the backbone interface, the MLP backbone and ReflexGRU (Eq. 4-7)."""
 
+import math
 import subprocess
 import sys
 
@@ -7,8 +8,8 @@ import pytest
 import torch
 
 from unireflex_drake.networks import (
-    ACTION_DIM, LEFT_PHI_K, LEFT_X_REFLEX, REFLEX_OUTPUT_DIM, RIGHT_F_REF, RIGHT_PHI_K,
-    ChunkBackbone, MlpChunkBackbone, ReflexGRU)
+    ACTION_DIM, LEFT_DELTA_X, LEFT_F_REF, LEFT_PHI_K, REFLEX_OUTPUT_DIM, RIGHT_DELTA_X,
+    RIGHT_F_REF, RIGHT_PHI_K, ChunkBackbone, MlpChunkBackbone, ReflexGRU)
 
 
 def small_reflex(**kw) -> ReflexGRU:
@@ -95,20 +96,31 @@ def test_forward_sequence_equals_repeated_step():
     assert (seq[:, 1] - seq[:, 0]).abs().max() > 1e-4
 
 
-def test_outputs_layout_phi_k_sigmoid_and_output_normaliser():
-    net = small_reflex()
+def test_outputs_layout_phi_k_sigmoid_bounded_delta_x_and_output_normaliser():
+    net = small_reflex(delta_x_max=0.02)
     z, pose0, fb = torch.randn(2, 4, 6) * 10, torch.randn(2, 18), torch.randn(2, 3, 5) * 10
+    assert REFLEX_OUTPUT_DIM == 18 and (LEFT_DELTA_X, LEFT_F_REF, LEFT_PHI_K) == (
+        slice(0, 3), slice(3, 6), slice(6, 9)) and RIGHT_DELTA_X == slice(9, 12)
     with torch.no_grad():
         before = net.forward_sequence(z, pose0, fb)
-        mean, std = torch.zeros(30), torch.ones(30)
-        mean[LEFT_X_REFLEX], std[RIGHT_F_REF] = 5.0, 2.0
+        mean, std = torch.zeros(18), torch.ones(18)
+        mean[LEFT_F_REF], std[RIGHT_F_REF] = 5.0, 2.0
+        std[LEFT_DELTA_X] = 1e3  # far beyond the bound: Δx saturates at ±delta_x_max
+        mean[RIGHT_DELTA_X], std[RIGHT_DELTA_X] = 0.005, 1e-9  # the value 5 mm, whatever raw is
         net.set_normalizer(torch.zeros(5), torch.ones(5), mean, std)
         after = net.forward_sequence(z, pose0, fb)
     phi = torch.cat([after[..., LEFT_PHI_K], after[..., RIGHT_PHI_K]], -1)
     assert ((phi >= 0) & (phi <= 1)).all()
-    torch.testing.assert_close(after[..., LEFT_X_REFLEX], before[..., LEFT_X_REFLEX] + 5.0)
+    torch.testing.assert_close(after[..., LEFT_F_REF], before[..., LEFT_F_REF] + 5.0)
     torch.testing.assert_close(after[..., RIGHT_F_REF], before[..., RIGHT_F_REF] * 2.0)
     torch.testing.assert_close(after[..., LEFT_PHI_K], before[..., LEFT_PHI_K])
+    delta = after[..., LEFT_DELTA_X]
+    assert delta.abs().max() <= 0.02 and delta.abs().min() > 0.019  # bounded, and saturated
+    # within the bound Δx is the unnormalised value through 2 cm·tanh(v / 2 cm)
+    torch.testing.assert_close(after[..., RIGHT_DELTA_X],
+                               torch.full_like(delta, 0.02 * math.tanh(0.005 / 0.02)))
+    with pytest.raises(ValueError, match="delta_x_max must be finite and > 0"):
+        small_reflex(delta_x_max=0.0)
 
 
 def test_feedback_and_pose_normalisers_are_applied():
@@ -116,8 +128,8 @@ def test_feedback_and_pose_normalisers_are_applied():
     z, pose0, fb = torch.randn(1, 4, 6), torch.randn(1, 18), torch.randn(1, 2, 5)
     with torch.no_grad():
         ref = net.forward_sequence(z, pose0, fb)
-        net.set_normalizer(torch.full((5,), 3.0), torch.full((5,), 2.0), torch.zeros(30),
-                           torch.ones(30), pose_mean=torch.ones(18), pose_std=torch.full((18,), 4.0))
+        net.set_normalizer(torch.full((5,), 3.0), torch.full((5,), 2.0), torch.zeros(18),
+                           torch.ones(18), pose_mean=torch.ones(18), pose_std=torch.full((18,), 4.0))
         got = net.forward_sequence(z, pose0 * 4.0 + 1.0, fb * 2.0 + 3.0)
     torch.testing.assert_close(got, ref)
 
@@ -157,11 +169,11 @@ def test_sequence_shape_errors():
 def test_reflex_normalizer_and_constructor_validation():
     net = small_reflex()
     with pytest.raises(ValueError, match="feedback_std must be finite and > 0"):
-        net.set_normalizer(torch.zeros(5), torch.zeros(5), torch.zeros(30), torch.ones(30))
+        net.set_normalizer(torch.zeros(5), torch.zeros(5), torch.zeros(18), torch.ones(18))
     with pytest.raises(ValueError, match="Φ_K entries"):
-        net.set_normalizer(torch.zeros(5), torch.ones(5), torch.ones(30), torch.ones(30))
+        net.set_normalizer(torch.zeros(5), torch.ones(5), torch.ones(18), torch.ones(18))
     with pytest.raises(ValueError, match="pose_std is None"):
-        net.set_normalizer(torch.zeros(5), torch.ones(5), torch.zeros(30), torch.ones(30),
+        net.set_normalizer(torch.zeros(5), torch.ones(5), torch.zeros(18), torch.ones(18),
                            pose_mean=torch.zeros(18))
     with pytest.raises(ValueError, match="hidden_dim must be >= 1, got 0"):
         ReflexGRU(latent_dim=4, horizon=2, feedback_dim=3, hidden_dim=0)

@@ -48,7 +48,8 @@ def run_fixed(vic, duration=0.1, state=None, target_offset=(0, 0, 0), g=0.0, Phi
     target = tcp_pose(state[:7], target_offset)
     values = dict(state=state, pose_target=target,
                   x_reflex=target if x_reflex is None else x_reflex, F_ref=F_ref, Phi_K=Phi_K,
-                  gate=[g], wrench=np.zeros(6) if wrench is None else wrench)
+                  gate=[g], wrench=np.zeros(6) if wrench is None else wrench,
+                  contact_force=np.zeros(3))
     for name, value in values.items():
         vic.GetInputPort(name).FixValue(context, np.asarray(value, float))
     Simulator(vic, context).AdvanceTo(duration)
@@ -266,6 +267,7 @@ def test_safe_stop_ramps_the_gate_to_zero_and_holds_the_pose():
     builder.Connect(wrench.get_output_port(), gate.GetInputPort("wrench"))
     builder.Connect(wrench.get_output_port(), vic.GetInputPort("wrench"))
     builder.Connect(gate.GetOutputPort("gate"), vic.GetInputPort("gate"))
+    builder.Connect(gate.GetOutputPort("contact_force"), vic.GetInputPort("contact_force"))
     builder.Connect(vic.GetOutputPort("safe_stop"), gate.GetInputPort("inhibit"))
     start = tcp_pose(READY_POSITIONS)
     away = tcp_pose(READY_POSITIONS, (0.0, 0.0, 0.08))  # the reflex pulls 8 cm up
@@ -325,7 +327,7 @@ def test_property_unsupervised_vic_never_outputs_non_finite_torque(g, bad):
     target = tcp_pose(READY_POSITIONS, (0.02, 0, 0))
     for name, value in dict(state=np.r_[READY_POSITIONS, np.zeros(7)], pose_target=target,
                             x_reflex=target, F_ref=[bad, 0, 0], Phi_K=[0.5, bad, 0.5],
-                            gate=[g]).items():
+                            gate=[g], contact_force=np.zeros(3)).items():
         vic.GetInputPort(name).FixValue(context, np.asarray(value, float))
     tau = vic.GetOutputPort("torque").Eval(context)
     assert np.all(np.isfinite(tau)) and np.all(np.abs(tau) <= TORQUE_LIMIT)
@@ -341,7 +343,8 @@ def test_zero_x_reflex_with_an_open_gate_runs_on_the_pose_target(supervised):
     context = vic.CreateDefaultContext()
     target = tcp_pose(READY_POSITIONS, (0.02, 0, 0))
     inputs = dict(state=np.r_[READY_POSITIONS, np.zeros(7)], pose_target=target,
-                  x_reflex=np.zeros(9), F_ref=np.zeros(3), Phi_K=np.zeros(3), gate=[1.0])
+                  x_reflex=np.zeros(9), F_ref=np.zeros(3), Phi_K=np.zeros(3), gate=[1.0],
+                  contact_force=np.zeros(3))
     for name, value in inputs.items():
         vic.GetInputPort(name).FixValue(context, value)
     if supervised:

@@ -1,14 +1,16 @@
 """The shipped checkpoints. Stage I: they load as what they claim, and they are trained — from a
 station's first observation each one commands both hands to (near) where they start, as every
 demonstration does, holding the left grasp closed where the left arm holds something. Stage II:
-each reflex loads for its own backbone only, holds still at rest, and runs in the diagram."""
+each reflex loads for its own backbone only, with its deployment contract, commands nothing at
+rest, and runs in the diagram (in the loop, into contact: test_reflex_in_the_loop.py)."""
 
 import numpy as np
 import pytest
 import torch
 
 from unireflex_drake.checkpoints import checkpoint_path, reflex_checkpoint_path
-from unireflex_drake.diagram import MakeUniReflexDiagram
+from unireflex_drake.diagram import X_REFLEX, MakeUniReflexDiagram
+from unireflex_drake.networks.reflex_feedback import FEEDBACK
 from unireflex_drake.networks.checkpoint import CheckpointError, load_checkpoint, read_checkpoint
 from unireflex_drake.networks.reflex_checkpoint import load_reflex, read_reflex
 from unireflex_drake.networks.reflex_gru import REFLEX_SLICES
@@ -75,8 +77,9 @@ def test_every_reflex_is_shipped():
 
 @pytest.mark.parametrize("kind", REFLEX_KINDS)
 def test_reflex_belongs_to_its_backbone_and_holds_still_at_rest(kind, first_observations):
-    """Loads for its own backbone only; at rest (no force, no motion) it commands the pose where
-    the arm is (the residual Δ within 2 cm), a moderate F_ref and Φ_K in [0, 1]."""
+    """Loads for its own backbone only, with its deployment contract; at rest with both gates off
+    it commands nothing: Δx ≈ 0, F_ref ≈ 0 (finding 4: no force trained where the gate is off),
+    Φ_K in [0, 1]."""
     torch.set_num_threads(1)
     path = reflex_checkpoint_path(kind)
     assert path.stat().st_size < 4e6 and read_reflex(path)[0]["parameter_dtype"] == "float16"
@@ -85,17 +88,19 @@ def test_reflex_belongs_to_its_backbone_and_holds_still_at_rest(kind, first_obse
         with pytest.raises(CheckpointError, match=f"reflex for a '{kind}' backbone"):
             load_reflex(path, load_checkpoint(checkpoint_path(other)))
     reflex = load_reflex(path, backbone, fast_steps_per_action=10)
+    assert reflex.contract["feedback"] == [list(f) for f in FEEDBACK]
+    assert reflex.contract["x_reflex"] == X_REFLEX
     for task, (obs, _) in first_observations.items():
         padded = torch.as_tensor(pad_observation(obs), dtype=torch.float32)[None]
         _, z = backbone.sample_chunk(padded, torch.Generator().manual_seed(0), task=task)
         pose = torch.as_tensor(obs[-20:-2], dtype=torch.float32)[None]  # both TCP poses
-        feedback = torch.cat([torch.zeros(1, 12), pose, torch.zeros(1, 12)], dim=1)
+        feedback = torch.cat([pose, torch.zeros(1, 2)], dim=1)  # FEEDBACK: poses, gates off
         with torch.no_grad():
             out = reflex.forward_sequence(z, pose, feedback[:, None].repeat(1, 5, 1))[0, -1]
-        for arm, offset in (("left", 0), ("right", 9)):
+        for arm in ("left", "right"):
             sl = REFLEX_SLICES[arm]
-            assert torch.linalg.norm(out[sl["x_reflex"]][:3] - pose[0, offset:offset + 3]) < 0.02, (task, arm)
-            assert torch.linalg.norm(out[sl["F_ref"]]) < 40.0, (task, arm)
+            assert torch.linalg.norm(out[sl["delta_x"]]) < 0.002, (task, arm)
+            assert torch.linalg.norm(out[sl["F_ref"]]) < 1.0, (task, arm)
             assert 0.0 <= out[sl["Phi_K"]].min() and out[sl["Phi_K"]].max() <= 1.0
 
 

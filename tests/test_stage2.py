@@ -11,10 +11,10 @@ from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource, V
 from pydrake.trajectories import PiecewisePolynomial
 
 from backbone_fixtures import (  # noqa: F401
-    STAGE2_STORE_FIELDS, one_torch_thread, synthetic_stage2_episodes, tiny_backbone)
+    NO_HELD_MASS, STAGE2_STORE_FIELDS, one_torch_thread, synthetic_stage2_episodes, tiny_backbone)
+from unireflex_drake.controllers_config import ControllersConfig
 from unireflex_drake.cli import main
 from unireflex_drake.dataset import EpisodeStore
-from unireflex_drake.diagram import FEEDBACK_PORTS
 from unireflex_drake.networks import CheckpointError, save_checkpoint
 from unireflex_drake.networks.reflex_checkpoint import backbone_digest, load_reflex, read_reflex, save_reflex
 from unireflex_drake.networks.reflex_gru import REFLEX_SLICES
@@ -23,12 +23,14 @@ from unireflex_drake.training import latent_cache
 from unireflex_drake.training.latent_cache import cached_latents
 from unireflex_drake.training.stage2 import (
     Stage2Config, batch_tensors, teacher_forced, train_stage2)
-from unireflex_drake.training.stage2_data import (
-    FEEDBACK_FIELDS, FEEDBACK_PORT_OF_FIELD, TEST, TRAIN, VAL, ReflexWindows, phi_label)
+from unireflex_drake.networks.reflex_feedback import FEEDBACK, feedback_slices
+from unireflex_drake.systems.contact_gate import gate_trajectory
+from unireflex_drake.training.stage2_data import TEST, TRAIN, VAL, ReflexWindows, phi_label
 from unireflex_drake.training import reflex_eval
 from unireflex_drake.training.reflex_eval import episode_as_deployed, plot_reflex_predictions, reflex_metrics
 
-TINY_REFLEX = 16  # GRU hidden width in these tests
+TINY_REFLEX = "{controllers: {reflex: {hidden_dim: 16}}}"  # the GRU's width in these tests
+GATE = ControllersConfig().gate  # the diagram's
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +40,7 @@ def episodes():
 
 @pytest.fixture(scope="module")
 def windows(episodes):
-    return ReflexWindows.build(episodes, latency=0.1, seed=3)
+    return ReflexWindows.build(episodes, GATE, latency=0.1, seed=3, masses=NO_HELD_MASS)
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +59,7 @@ def trained(checkpoints, windows, tmp_path_factory):
 
     out = tmp_path_factory.mktemp("reflex") / "reflex.safetensors"
     config = Stage2Config(backbone=str(checkpoints["dp"]), out=str(out), epochs=3, batch_size=8,
-                          hidden_dim=TINY_REFLEX, lr=3e-3)
+                          override=TINY_REFLEX, lr=3e-3)
     backbone = load_checkpoint(checkpoints["dp"])
     before = {k: v.clone() for k, v in backbone.state_dict().items()}
     result = train_stage2(config, windows=windows, progress=False, backbone=backbone)
@@ -65,20 +67,24 @@ def trained(checkpoints, windows, tmp_path_factory):
 
 
 def test_windows_layout_split_and_length(episodes, windows):
-    # Feedback columns follow the diagram's FEEDBACK_PORTS: field-major, left arm then right.
-    names = [f"{arm}.{FEEDBACK_PORT_OF_FIELD[f]}" for f in FEEDBACK_FIELDS for arm in ("left", "right")]
-    assert names == [port for port, _ in FEEDBACK_PORTS]
+    # Feedback columns follow networks.reflex_feedback.FEEDBACK: both TCP poses, both gates.
+    columns = feedback_slices()
+    assert [name for name, _ in FEEDBACK] == ["left.tcp_pose", "right.tcp_pose", "left.gate",
+                                              "right.gate"] and windows.feedback.shape[-1] == 20
     w = 5
     e = episodes[str(windows.episode[w]).split("/")[0]][int(str(windows.episode[w]).split("/")[1])]
     s, n = int(windows.start[w]), windows.steps
     assert n == 80 + 20  # C = 8 actions · 10 samples, + 0.2 s margin
     a = e.arrays
-    assert np.allclose(windows.feedback[w, :, 0:6], a["wrench"][s:s + n, 0])
-    assert np.allclose(windows.feedback[w, :, 21:30], a["x_slave"][s:s + n, 1])
-    assert np.allclose(windows.feedback[w, :, 36:42], a["tcp_velocity"][s:s + n, 1])
+    assert np.allclose(windows.feedback[w, :, columns["right.tcp_pose"]], a["x_slave"][s:s + n, 1])
+    # the gate feedback is the diagram's gate, run at the log period over the logged wrench
+    import dataclasses
+    g = gate_trajectory(dataclasses.replace(GATE, period=0.01), a["wrench"][:, 1], a["gripper"][:, 1])
+    assert np.allclose(windows.feedback[w, :, columns["right.gate"]][:, 0], g[s:s + n])
+    assert 0 < windows.gate[..., 1].mean() < 1  # contact comes and goes in these episodes
     right = REFLEX_SLICES["right"]
-    assert np.allclose(windows.target[w, :, right["x_reflex"]], a["x_slave"][s:s + n, 1])
-    assert np.allclose(windows.target[w, :, right["F_ref"]], a["F_intent"][s:s + n, 1])
+    assert np.allclose(windows.target[w, :, right["delta_x"]], g[s:s + n, None] * a["delta_x"][s:s + n, 1])
+    assert np.allclose(windows.target[w, :, right["F_ref"]], g[s:s + n, None] * a["F_intent"][s:s + n, 1])
     assert np.allclose(windows.target[w, :, right["Phi_K"]], phi_label(a["K_label"][s:s + n, 1]))
     assert np.allclose(windows.pose0[w], a["x_slave"][s].ravel())
     # The observation is the one 0.1 s (the latency) before the chunk start, padded.
@@ -106,8 +112,13 @@ def test_stage2_trains_only_the_reflex(trained, checkpoints):
     assert 0 <= result.best_epoch < 3 and result.val_losses[result.best_epoch] == min(result.val_losses)
     meta, _ = read_reflex(result.out)
     assert meta["backbone"]["digest"] == backbone_digest(backbone)
-    assert meta["info"]["test_metrics"]["all"]["phase2_samples"] > 0
+    assert meta["info"]["test_metrics"]["all"]["contact_arm_samples"] > 0
     assert result.num_parameters == meta["num_parameters"]
+    # the deployment contract: the scenario's rates, latency, refresh, feedback and gate
+    contract = meta["contract"]
+    assert contract["reflex_period"] == 0.01 and contract["latency"] == 0.1
+    assert contract["feedback"] == [list(f) for f in FEEDBACK]
+    assert contract["gate"]["force_on"] == GATE.force_on and contract["execute_steps"] == 8
 
 
 def test_teacher_forcing_equals_gru_reflex_in_a_diagram(trained, windows, checkpoints):
@@ -118,7 +129,7 @@ def test_teacher_forcing_equals_gru_reflex_in_a_diagram(trained, windows, checkp
                           config.seed, config.latent_batch_size, progress=False)
     w, period = 7, 0.01
     batch = batch_tensors(windows, z, np.array([w]))
-    expected = teacher_forced(reflex, batch)[0].detach().numpy()  # (N, 30)
+    expected = teacher_forced(reflex, batch)[0].detach().numpy()  # (N, 18)
     n = windows.steps
     builder = DiagramBuilder()
     gru = builder.AddSystem(GruReflex(reflex, period))
@@ -205,8 +216,10 @@ def test_metrics_and_plot(trained, windows, tmp_path):
     assert set(m["per_task"]) == {"wipe_incline", "plug_charger"} and m["episodes"] == 2
     assert np.isfinite(m["all"]["F_rel_L1"]) and -1 <= m["all"]["phi_cos"] <= 1
     # Outputs equal to the labels score 0 and 1.
-    exact = reflex_eval._scores(windows.target[ids], windows.target[ids], windows.phase[ids] == 2, 1.0)
-    assert exact["F_rel_L1"] == 0 and exact["phi_cos"] == pytest.approx(1.0) and exact["pose_mm"] == 0
+    exact = reflex_eval._scores(windows.target[ids], windows.target[ids], windows.gate[ids],
+                                windows.mask[ids], 1.0)
+    assert exact["F_rel_L1"] == 0 and exact["phi_cos"] == pytest.approx(1.0)
+    assert exact["delta_mm"] == 0 and exact["free_F_ref_N"] == 0
     episode = str(windows.episode[ids[0]])
     d = episode_as_deployed(reflex, windows, z, episode)
     assert np.all(np.diff(d["time"]) > 0)  # chunks stitched in order, each its first C steps
@@ -234,7 +247,7 @@ def test_cli_train_reflex(episodes, checkpoints, tmp_path, capsys):
     # The checkpoint alone rebuilds its held-out evaluation (recorded config, cached latents).
     run = reflex_eval.held_out(out)
     assert len(run.episodes()) == 2 and run.windows.task_names == run.backbone.task_names
-    assert run.metrics()["all"]["phase2_samples"] > 0
+    assert run.metrics()["all"]["contact_arm_samples"] > 0
     assert len(run.plot().axes) == 8
     assert main(["train-reflex", "--backbone", str(tmp_path / "none.safetensors"), "--data", str(store),
                  "--out", str(tmp_path / "x.safetensors"), "--quiet"]) == 2

@@ -23,9 +23,10 @@ def make_vic(**params):
     return vic, vic.CreateDefaultContext()
 
 
-def fix(vic, context, state, target, reflex, F_ref, Phi_K, g):
+def fix(vic, context, state, target, reflex, F_ref, Phi_K, g, contact=(0.0, 0.0, 0.0)):
     for name, value in (("state", state), ("pose_target", target), ("x_reflex", reflex),
-                        ("F_ref", F_ref), ("Phi_K", Phi_K), ("gate", [g])):
+                        ("F_ref", F_ref), ("Phi_K", Phi_K), ("gate", [g]),
+                        ("contact_force", contact)):
         vic.GetInputPort(name).FixValue(context, value)
     return vic.GetOutputPort("torque").Eval(context)
 
@@ -40,9 +41,10 @@ def axis_angle_error(R_desired, R):
     return aa.axis() * aa.angle()
 
 
-def independent_torque(state, X_chunk, X_reflex, F_ref, Phi_K, g, p: VicParams):
-    """τ = Jᵀ(K x̃ + D ẋ̃ + g F_ref) − τ_g, written again from scratch (own plant, own error,
-    D = 2ζ Λ^½ (Λ^-½ K Λ^-½)^½ Λ^½)."""
+def independent_torque(state, X_chunk, X_reflex, F_ref, Phi_K, g, p: VicParams,
+                       contact=(0.0, 0.0, 0.0)):
+    """τ = Jᵀ(K x̃ + D ẋ̃ + F̂) − τ_g, written again from scratch (own plant, own error,
+    D = 2ζ Λ^½ (Λ^-½ K Λ^-½)^½ Λ^½, F̂ = g F_ref within the reaction −contact ± g·margin)."""
     plant, tcp = make_arm_control_plant(X_BASE)
     ctx = plant.CreateDefaultContext()
     plant.SetPositionsAndVelocities(ctx, state)
@@ -60,7 +62,10 @@ def independent_torque(state, X_chunk, X_reflex, F_ref, Phi_K, g, p: VicParams):
     L_half = sqrtm_spd(Lam)
     L_minus_half = np.linalg.inv(L_half)
     D = 2 * p.damping_ratio * L_half @ sqrtm_spd(L_minus_half @ K @ L_minus_half) @ L_half
-    wrench = K @ err + D @ (-J @ state[7:]) + g * np.r_[np.zeros(3), F_ref]
+    reaction = -np.asarray(contact, float)
+    F_hat = np.clip(g * np.asarray(F_ref), np.minimum(reaction, 0) - g * p.reflex_force_margin,
+                    np.maximum(reaction, 0) + g * p.reflex_force_margin)
+    wrench = K @ err + D @ (-J @ state[7:]) + np.r_[np.zeros(3), F_hat]
     return J.T @ wrench - plant.CalcGravityGeneralizedForces(ctx), J, M
 
 
@@ -80,11 +85,50 @@ def test_torque_equals_the_independent_law(seed):
     p = dict(nullspace_stiffness=0.0, nullspace_damping=0.0, coriolis_compensation=False,
              torque_limit_scale=1.0)
     vic, context = make_vic(**p)
-    state, X_c, X_r, F_ref, Phi_K, g = random_case(np.random.default_rng(seed))
-    tau = fix(vic, context, state, pose_from_transform(X_c), pose_from_transform(X_r), F_ref, Phi_K, g)
-    expected, _, _ = independent_torque(state, X_c, X_r, F_ref, Phi_K, g, VicParams(**p))
+    rng = np.random.default_rng(seed)
+    state, X_c, X_r, F_ref, Phi_K, g = random_case(rng)
+    contact = rng.uniform(-10, 10, 3)  # some axes bound F_ref, some do not
+    tau = fix(vic, context, state, pose_from_transform(X_c), pose_from_transform(X_r), F_ref,
+              Phi_K, g, contact)
+    expected, _, _ = independent_torque(state, X_c, X_r, F_ref, Phi_K, g, VicParams(**p), contact)
     assert np.all(np.abs(expected) < TORQUE_LIMIT)  # unclamped case
     np.testing.assert_allclose(tau, expected, atol=1e-8, rtol=0)
+
+
+@pytest.mark.parametrize("contact, expected", [
+    ((0.0, 0.0, 0.0), (2.0, -2.0, -2.0)),  # free motion: the push is at most the margin
+    ((-20.0, 0.0, 0.0), (22.0, -2.0, -2.0)),  # a 20 N reaction along x: 2 N more than it
+    ((0.0, 0.0, 30.0), (2.0, -2.0, -12.0)),  # the reaction larger than F_ref: F_ref as it is
+])
+def test_phase_two_force_leads_the_reaction_by_at_most_the_margin(contact, expected):
+    """F_ref = (25, −25, −12) N at g = 1, margin 2 N: the applied force (the torque difference
+    to F_ref = 0, mapped back through Jᵀ) is F_ref bounded by the contact's reaction ± 2 N."""
+    vic, context = make_vic(coriolis_compensation=False, reflex_force_margin=2.0)
+    state, _, _, _, Phi_K, _ = random_case(np.random.default_rng(3))
+    state[7:] = 0.0
+    plant, tcp = make_arm_control_plant(X_BASE)
+    ctx = plant.CreateDefaultContext()
+    plant.SetPositions(ctx, state[:7])
+    X = pose_from_transform(tcp.CalcPoseInWorld(ctx))
+    args = (X, X)  # at rest on its targets: only gravity and the force act (no torque clamp)
+    base = fix(vic, context, state, *args, np.zeros(3), Phi_K, 1.0, contact).copy()
+    tau = fix(vic, context, state, *args, np.array([25.0, -25.0, -12.0]), Phi_K, 1.0, contact)
+    assert np.all(np.abs(tau) < TORQUE_LIMIT)
+    J = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, tcp, np.zeros(3),
+                                          plant.world_frame(), plant.world_frame())
+    applied = np.linalg.lstsq(J.T, tau - base, rcond=None)[0]
+    np.testing.assert_allclose(applied, np.r_[np.zeros(3), expected], atol=1e-6)
+
+
+def test_an_unbounded_margin_applies_f_ref_whatever_the_contact_force():
+    p = dict(coriolis_compensation=False, reflex_force_margin=np.inf, nullspace_stiffness=0.0,
+             nullspace_damping=0.0)
+    vic, context = make_vic(**p)
+    state, X_c, X_r, F_ref, Phi_K, g = random_case(np.random.default_rng(6))
+    args = (pose_from_transform(X_c), pose_from_transform(X_r), F_ref, Phi_K, g)
+    expected, _, _ = independent_torque(state, X_c, X_r, F_ref, Phi_K, g, VicParams(**p))
+    for contact in ((0.0, 0.0, 0.0), (50.0, -50.0, 9.0)):
+        np.testing.assert_allclose(fix(vic, context, state, *args, contact), expected, atol=1e-8)
 
 
 def test_posture_torque_stays_in_the_dynamically_consistent_null_space():
@@ -111,7 +155,7 @@ def test_gate_blends_stiffness_and_bounds_hold():
 
 def test_force_and_torque_clamps():
     p = dict(nullspace_stiffness=0.0, nullspace_damping=0.0, coriolis_compensation=False,
-             force_limit=5.0)
+             force_limit=5.0, reflex_force_margin=np.inf)
     vic, context = make_vic(**p)
     state, X_c, X_r, _, Phi_K, _ = random_case(np.random.default_rng(3))
     state[7:] = 0.0
@@ -131,14 +175,15 @@ def test_non_finite_reflex_inputs_fall_back_to_phase_one():
     state, X_c, X_r, F_ref, Phi_K, _ = random_case(np.random.default_rng(4))
     chunk, reflex = pose_from_transform(X_c), pose_from_transform(X_r)
     phase_one = fix(vic, context, state, chunk, reflex, F_ref, Phi_K, 0.0).copy()
-    for bad in ("x_reflex", "F_ref", "Phi_K", "gate"):
-        inputs = dict(x_reflex=reflex.copy(), F_ref=F_ref.copy(), Phi_K=Phi_K.copy(), g=0.8)
+    for bad in ("x_reflex", "F_ref", "Phi_K", "gate", "contact"):
+        inputs = dict(x_reflex=reflex.copy(), F_ref=F_ref.copy(), Phi_K=Phi_K.copy(), g=0.8,
+                      contact=np.zeros(3))
         if bad == "gate":
             inputs["g"] = np.nan
         else:
             inputs[bad][0] = np.nan
         tau = fix(vic, context, state, chunk, inputs["x_reflex"], inputs["F_ref"], inputs["Phi_K"],
-                  inputs["g"])
+                  inputs["g"], inputs["contact"])
         np.testing.assert_allclose(tau, phase_one, atol=1e-12)
 
 

@@ -1,7 +1,12 @@
 """The ``unireflex`` command.
 
-    unireflex demo [--scenario NAME] [--override YAML] [--out DIR]
-        Simulates one teleoperated Wipe (Incline) demonstration and writes
+    unireflex demo [--task T] [--seed S] [--kind {dp,flow,wam}] [--out DIR]
+        The frozen backbone alone and UniReflex + it (the shipped checkpoints) on the same held-out
+        episode: DIR/<task>_<kind>_seed<S>.png (the force along the task's axis against its
+        target and the reflex's F_ref, the gates, the stiffness; each run's Phase I / II outcome)
+        and DIR/<task>_<kind>_seed<S>_summary.json.
+    unireflex teleop [--scenario NAME] [--override YAML] [--out DIR]
+        Simulates one teleoperated demonstration (default Wipe (Incline)) and writes
         DIR/<scenario>_force.png (measured normal force vs F_intent) and DIR/<scenario>_summary.json.
     unireflex render-diagrams [--out DIR]
         Writes the SVG of every published diagram (needs graphviz's `dot`).
@@ -35,8 +40,13 @@ from pathlib import Path
 
 from .collect import DEFAULT_EPISODES  # a light import: no numpy, pydrake or torch
 
+# `unireflex demo`'s default episode: a held-out seed on which the frozen DP policy fails
+# (measured: the closing note of the issue that made the reflex work in closed loop).
+DEMO_TASK, DEMO_SEED = "wipe_curve", 2003
+DEMO_TASKS = ("wipe_incline", "wipe_curve", "plug_charger", "peel_note", "flip_chip_box")
 
-def _demo(args) -> int:
+
+def _teleop(args) -> int:
     from .io import atomic_write_json
     from .plots import plot_demonstration_forces
     from .scenario import load_scenario
@@ -52,6 +62,28 @@ def _demo(args) -> int:
     for key, value in summary.items():
         print(f"  {key:42s} {value:.3f}" if isinstance(value, float) else f"  {key:42s} {value}")
     print(f"wrote {plot_path} and {summary_path}")
+    return 0
+
+
+def _demo(args) -> int:
+    import time
+
+    from .io import atomic_write_json
+    from .showcase import compare_episode, plot_comparison, summary
+
+    start = time.perf_counter()  # 1. both runs on the same seed, 2. the figure and the summary
+    comparison = compare_episode(args.task, args.seed, args.kind, progress=not args.quiet)
+    out = Path(args.out)
+    stem = f"{args.task}_{args.kind}_seed{args.seed}"
+    figure = out / f"{stem}.png"
+    plot_comparison(comparison, figure)
+    summary_path = atomic_write_json(out / f"{stem}_summary.json", summary(comparison))
+    for name in ("frozen", "unireflex"):
+        r = comparison[name]["result"]
+        print(f"  {name:10s} Phase I {r['phase_I']:.0f}  Phase II {r['phase_II']:.0f}  "
+              f"F-err {r.get('F_err', float('nan')):.2f}  safe stops {r['safety_stops']:.0f}  "
+              f"({r['wall_s']:.1f} s)")
+    print(f"wrote {figure} and {summary_path} in {time.perf_counter() - start:.0f} s")
     return 0
 
 
@@ -122,7 +154,7 @@ def _train_reflex(args) -> int:
     _torch_threads(args)
     config = Stage2Config(backbone=args.backbone, data=args.data, out=args.out, epochs=args.epochs,
                           seed=args.seed, batch_size=args.batch_size, half=args.half,
-                          tasks=list(args.tasks or []))
+                          tasks=list(args.tasks or []), override=args.override or "")
     result = train_stage2(config, progress=not args.quiet, overwrite=args.overwrite)
     print(f"{result.out}: reflex of {result.num_parameters} parameters "
           f"({100 * result.num_parameters / result.backbone_parameters:.2f} % of the frozen "
@@ -163,12 +195,22 @@ def _timing(args) -> int:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="unireflex", description=__doc__.split("\n\n")[0])
     commands = parser.add_subparsers(dest="command", required=True)
-    demo = commands.add_parser("demo", help="one teleoperated Wipe (Incline) demonstration")
-    demo.add_argument("--scenario", default="wipe_incline_demo", help="named scenario")
-    demo.add_argument("--override", default=None, help='YAML override, e.g. "{seed: 3}"')
+    demo = commands.add_parser(
+        "demo", help="the frozen DP policy and UniReflex + DP on the same held-out episode")
+    demo.add_argument("--task", default=DEMO_TASK, choices=DEMO_TASKS,
+                      help=f"task (default {DEMO_TASK})")
+    demo.add_argument("--seed", type=int, default=DEMO_SEED,
+                      help=f"held-out seed (default {DEMO_SEED}: the frozen policy fails it)")
+    demo.add_argument("--kind", default="dp", choices=("dp", "flow", "wam"), help="the backbone")
     demo.add_argument("--out", default="out", help="output folder")
     demo.add_argument("--quiet", action="store_true", help="no progress bar")
     demo.set_defaults(run=_demo)
+    teleop = commands.add_parser("teleop", help="one teleoperated demonstration and its labels")
+    teleop.add_argument("--scenario", default="wipe_incline_demo", help="named scenario")
+    teleop.add_argument("--override", default=None, help='YAML override, e.g. "{seed: 3}"')
+    teleop.add_argument("--out", default="out", help="output folder")
+    teleop.add_argument("--quiet", action="store_true", help="no progress bar")
+    teleop.set_defaults(run=_teleop)
     render = commands.add_parser("render-diagrams", help="SVGs of the diagrams")
     render.add_argument("--out", default="diagrams", help="output folder")
     render.set_defaults(run=_render)
@@ -208,6 +250,9 @@ def main(argv=None) -> int:
     reflex.add_argument("--seed", type=int, default=0, help="split, initialisation, batches, z noise")
     reflex.add_argument("--batch-size", type=int, default=64, help="windows per step (default 64)")
     reflex.add_argument("--tasks", nargs="+", default=None, help="only these tasks (default all)")
+    reflex.add_argument("--override", default=None,
+                        help="scenario YAML override of the controllers it will run with (rates, "
+                             "latency, gate), e.g. \"{controllers: {reflex: {period: 0.02}}}\"")
     reflex.add_argument("--half", action="store_true", help="store the parameters in float16")
     reflex.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     reflex.add_argument("--overwrite", action="store_true", help="replace OUT")

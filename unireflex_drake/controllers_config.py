@@ -69,16 +69,38 @@ class ReflexConfig:
                              f"{self.period}, {self.hidden_dim}")
 
 
+# The ablations of paper Table 2 (``controllers.ablation``; diagram._add_reflex wires each):
+ABLATIONS = {
+    "none": "full UniReflex",
+    "fixed_stiffness": "Φ_K replaced by the base stiffness (no stiffness modulation)",
+    "isotropic": "Φ_K = 1 on every axis (a fixed, isotropic Phase II stiffness k_max)",
+    "wrench_only": "F_ref only: the chunk's target and the base stiffness (no Δx, no Φ_K)",
+    "no_force": "F_ref = 0: Φ_K and Δx only",
+    "chunk_target": "the chunk's pose target in Phase II (no Δx)",
+    "ungated": "g = 1 throughout: the reflex's outputs act without the contact gate",
+    "delta_x_force": "force by position: the target moved by F_ref / k_base, base stiffness, no F_ref",
+    "manual": "a hand-set per-task schedule: the task's target force along its contact axis on "
+              "the contact arm once its gate is on, base stiffness, the chunk's target",
+}
+
+
 @dataclass
 class ControllersConfig:
     """Everything the diagram's controllers are built from."""
 
+    # Which reflex outputs reach the VICs (ABLATIONS); "none" is the full method.
+    ablation: str = "none"
     policy: ChunkPolicyConfig = field(default_factory=ChunkPolicyConfig)
     reflex: ReflexConfig = field(default_factory=ReflexConfig)
-    # In a diagram a dead wrist sensor must not stop the episode: the gate holds (and the
-    # safety limits stop the arm).
-    gate: ContactGateParams = field(
-        default_factory=lambda: ContactGateParams(on_nonfinite_wrench="hold"))
+    # The contact gates: open on *sustained* contact of the load-compensated wrist force
+    # (3 N for 50 ms; release below 1.5 N for 100 ms, through a 10 ms filter). In the 80
+    # demonstrations per task that force is ≤ 1.5 N (p95) in free motion and 4.6–19 N (p5–p95)
+    # while wiping, for the wiping arm and the arm holding the board alike. In a diagram a
+    # dead wrist sensor must not stop the episode: the gate holds (the safety limits stop the
+    # arm).
+    gate: ContactGateParams = field(default_factory=lambda: ContactGateParams(
+        force_on=3.0, force_off=1.5, debounce_on=0.05, debounce_off=0.1,
+        filter_time_constant=0.01, on_nonfinite_wrench="hold"))
     vic: VicParams = field(default_factory=VicParams)
     # Safety limits and safe stop of each VIC (defaults: the Franka Panda's published limits).
     safety: SafetyLimits = field(default_factory=SafetyLimits)
@@ -86,6 +108,9 @@ class ControllersConfig:
     energy_tank: EnergyTankConfig = field(default_factory=EnergyTankConfig)
 
     def __post_init__(self):
+        if self.ablation not in ABLATIONS:
+            raise ValueError(f"controllers.ablation = {self.ablation!r}; expected one of "
+                             f"{sorted(ABLATIONS)}")
         for part in (self.policy, self.reflex, self.gate, self.vic, self.safety,
                      self.energy_tank):
             part.__post_init__()

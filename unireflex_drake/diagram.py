@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer, Multiplexer
+from pydrake.systems.primitives import (Adder, ConstantVectorSource, Demultiplexer, MatrixGain,
+                                        Multiplexer)
 
 from .models.arm_plant import make_arm_control_plant
 from .networks import ReflexGRU
+from .networks.reflex_feedback import FEEDBACK, FEEDBACK_DIM
 from .networks.conditioning import OBS_DIM, PROPRIO_DIM, task_index
 from .scenario import Scenario
 from .station.bimanual_station import ARMS, BimanualStation, MakeBimanualStation, arm_base_pose
@@ -19,10 +21,7 @@ from .systems.policy_overrun import OverrunChunkPolicy
 from .systems.tcp_bias import TcpBias
 from .systems.variable_impedance_controller import VariableImpedanceController
 
-# The reflex's feedback e_t, in this order: (station port, size).
-FEEDBACK_PORTS = (("left.wrench", 6), ("right.wrench", 6), ("left.tcp_pose", 9),
-                  ("right.tcp_pose", 9), ("left.tcp_velocity", 6), ("right.tcp_velocity", 6))
-FEEDBACK_DIM = sum(size for _, size in FEEDBACK_PORTS)
+GRAVITY = np.array([0.0, 0.0, -9.81])
 # Station outputs the diagram re-exports for logging and visualisation (the rest: use
 # ``diagram.GetSubsystemByName("station")``).
 EXPORTED_STATION_OUTPUTS = tuple(f"{arm}.{port}" for arm in ARMS
@@ -32,8 +31,64 @@ EXPORTED_STATION_OUTPUTS = tuple(f"{arm}.{port}" for arm in ARMS
 OPTIONAL_STATION_OUTPUTS = ("task_state", "disturbance_scale")
 
 
+def reflex_contract(scenario: Scenario, backbone) -> dict:
+    """What a reflex trained for `scenario` and `backbone` must be deployed with (its
+    ``contract``): how its Δx makes x_reflex, the rates, the inference latency, the chunk
+    refresh, the feedback layout and the gate that makes its ``{arm}.gate`` feedback. (The
+    backbone it reads z from is bound by its checkpoint: ``load_reflex(path, backbone)``; the
+    feedback's normalisation travels inside the network.)"""
+    policy, gate = scenario.controllers.policy, scenario.controllers.gate
+    return {"x_reflex": X_REFLEX, "reflex_period": scenario.controllers.reflex.period,
+            "action_period": policy.action_period, "latency": policy.latency,
+            "execute_steps": policy.resolved_execute_steps(backbone),
+            "feedback": [[name, size] for name, size in FEEDBACK],
+            "gate": {name: getattr(gate, name) for name in GATE_CONTRACT}}
+
+
+# What the diagram makes of the reflex's Δx (its contract's "x_reflex"; ``_add_reflex``).
+X_REFLEX = "chunk pose target - [delta_x; 0]"
+# The gate parameters a reflex's ``{arm}.gate`` feedback depends on (its contract's "gate").
+GATE_CONTRACT = ("period", "axis_weights", "force_on", "force_off", "debounce_on", "debounce_off",
+                 "ramp_time", "filter_time_constant", "arm_after", "grasp_settle")
+
+
+def check_reflex_contract(reflex: ReflexGRU, scenario: Scenario, backbone,
+                          allow: tuple[str, ...] = ()) -> None:
+    """Raise ValueError, naming the setting and both values, if `reflex`'s contract differs from
+    what `scenario` and `backbone` give (an empty contract, an untrained reflex, is not checked).
+    `allow`: contract keys an experiment varies on purpose (the rate sweep's "latency")."""
+    if not reflex.contract:
+        return
+    expected = {k: v for k, v in reflex_contract(scenario, backbone).items() if k not in allow}
+    where = {"x_reflex": "the x_reflex composition", "reflex_period": "controllers.reflex.period",
+             "action_period": "controllers.policy.action_period",
+             "latency": "controllers.policy.latency",
+             "execute_steps": "controllers.policy.execute_steps", "feedback": "the feedback layout"}
+    for key, mine in expected.items():
+        theirs = reflex.contract.get(key)
+        if key == "gate":
+            for name in GATE_CONTRACT:
+                a, b = (theirs or {}).get(name), mine[name]
+                if not _same(a, b):
+                    raise ValueError(f"the reflex was trained with controllers.gate.{name} = {a!r}; "
+                                     f"the scenario has {b!r} (its gate feedback would mean "
+                                     f"something else)")
+        elif not _same(theirs, mine):
+            raise ValueError(f"the reflex was trained with {where[key]} = {theirs!r}; the scenario "
+                             f"and backbone give {mine!r}")
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)):
+        return abs(float(a) - float(b)) <= 1e-9 * max(1.0, abs(float(b)))
+    return a == b
+
+
 def make_reflex_network(scenario: Scenario, backbone) -> ReflexGRU:
-    """An (untrained) ReflexGRU whose sizes fit `backbone` and the scenario's rates."""
+    """An (untrained) ReflexGRU whose sizes fit `backbone` and the scenario's rates (no contract:
+    an untrained reflex runs in any diagram)."""
     policy, reflex = scenario.controllers.policy, scenario.controllers.reflex
     ratio = policy.action_period / reflex.period
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
@@ -49,9 +104,9 @@ def holding_networks(scenario: Scenario, poses: dict, grippers: dict, obs_dim: i
                      backbone=None, latent_dim: int = 256, widths=(512, 512)):
     """(backbone, reflex or None): untrained networks whose output statistics command fixed
     targets — an ``MlpChunkBackbone`` (`latent_dim`, `widths`) whose chunk is `poses[arm]` (9) /
-    `grippers[arm]` whatever it sees (or `backbone`, left as it is), and a reflex whose x_reflex
-    is the same poses and F_ref ≈ 0 (output std `pose_std`, `force_std`): the diagram's wiring
-    and timing without learned behaviour (timing analyses, fault tests)."""
+    `grippers[arm]` whatever it sees (or `backbone`, left as it is), and a reflex whose Δx ≈ 0
+    (the chunk's pose in Phase II) and F_ref ≈ 0 (output std `pose_std`, `force_std`): the
+    diagram's wiring and timing without learned behaviour (timing analyses, fault tests)."""
     from .networks import REFLEX_OUTPUT_DIM, REFLEX_SLICES, MlpChunkBackbone
 
     if backbone is None:
@@ -64,9 +119,8 @@ def holding_networks(scenario: Scenario, poses: dict, grippers: dict, obs_dim: i
         return backbone, None
     net = make_reflex_network(scenario, backbone)
     out_mean, out_std = np.zeros(REFLEX_OUTPUT_DIM), np.ones(REFLEX_OUTPUT_DIM)
-    for arm, fields in REFLEX_SLICES.items():
-        out_mean[fields["x_reflex"]] = poses[arm]
-        out_std[fields["x_reflex"]] = pose_std
+    for fields in REFLEX_SLICES.values():
+        out_std[fields["delta_x"]] = pose_std
         out_std[fields["F_ref"]] = force_std
     net.set_normalizer(np.zeros(net.feedback_dim), np.ones(net.feedback_dim), out_mean, out_std)
     return backbone, net
@@ -93,13 +147,93 @@ def _observation_for(builder, station: BimanualStation, backbone):
     return padded.get_output_port()
 
 
+def _add_reflex(builder, scenario: Scenario, station, policy, reflex: ReflexGRU, gates: dict,
+                vics: dict, targets: dict) -> None:
+    """The GRU reflex — its feedback ``FEEDBACK`` (both TCP poses, both gates) — and per arm
+    its outputs into the VIC, as ``controllers.ablation`` says (``controllers_config.ABLATIONS``):
+    x_reflex = the chunk's (possibly biased) pose target − [Δx; 0], F_ref and Φ_K as they come,
+    the gate's g and its contact force (the VIC bounds g·F_ref by it); the compositions are C++ systems (an Adder and MatrixGains)."""
+    controllers, faults = scenario.controllers, scenario.faults
+    ablation, vic_params = controllers.ablation, controllers.vic
+    gru = builder.AddSystem(GruReflex(reflex, controllers.reflex.period))
+    builder.Connect(policy.GetOutputPort("z"), gru.GetInputPort("z"))
+    builder.Connect(policy.GetOutputPort("chunk_count"), gru.GetInputPort("chunk_count"))
+    feedback = builder.AddNamedSystem("reflex_feedback", Multiplexer([size for _, size in FEEDBACK]))
+    for i, (field, _) in enumerate(FEEDBACK):
+        arm, name = field.split(".")
+        source = gates[arm].GetOutputPort("gate") if name == "gate" else station.GetOutputPort(field)
+        builder.Connect(source, feedback.get_input_port(i))
+    builder.Connect(feedback.get_output_port(), gru.GetInputPort("feedback"))
+    pose = builder.AddNamedSystem("reflex_pose", Multiplexer([9, 9]))
+    for i, arm in enumerate(ARMS):
+        builder.Connect(station.GetOutputPort(f"{arm}.tcp_pose"), pose.get_input_port(i))
+    builder.Connect(pose.get_output_port(), gru.GetInputPort("pose"))
+
+    def constant(name: str, value) -> object:
+        return builder.AddNamedSystem(name, ConstantVectorSource(np.asarray(value, float))
+                                      ).get_output_port()
+
+    manual = {}  # "manual": each arm's hand-set Phase II force (the task's target on its axis)
+    if ablation == "manual":
+        from .tasks import TASKS
+
+        cfg = getattr(scenario, scenario.task)
+        script = TASKS[scenario.task].teleop_script(station.layout, cfg, scenario.teleop)
+        manual = {arm: (-cfg.target_force * np.asarray(script.contact_axis, float)
+                        if arm == script.contact_arm else np.zeros(3)) for arm in ARMS}
+    # Φ_K that gives k_base: k_min + (k_max − k_min)·Φ = k_base (the ablations without modulation).
+    span = vic_params.k_max - vic_params.k_min
+    phi_base = [(k - vic_params.k_min) / span if span > 0 else 0.0 for k in vic_params.k_base]
+    position = np.vstack([np.eye(3), np.zeros((6, 3))])  # a 3-vector into a pose's position
+    for arm in ARMS:
+        vic = vics[arm]
+        delta, F_ref, Phi_K = (gru.GetOutputPort(f"{arm}.{name}") for name in ("delta_x", "F_ref", "Phi_K"))
+        terms = [targets[arm]]
+        if ablation not in ("chunk_target", "wrench_only", "manual"):
+            terms.append(builder.AddNamedSystem(f"{arm}_delta_x_offset", MatrixGain(-position)))
+            builder.Connect(delta, terms[-1].get_input_port())
+        if ablation == "delta_x_force":  # the push as a target offset for the base stiffness
+            terms.append(builder.AddNamedSystem(f"{arm}_force_as_offset", MatrixGain(
+                position @ np.diag(1.0 / np.asarray(vic_params.k_base)))))
+            builder.Connect(F_ref, terms[-1].get_input_port())
+        if len(terms) > 1:
+            adder = builder.AddNamedSystem(f"{arm}_x_reflex", Adder(len(terms), 9))
+            for i, term in enumerate(terms):
+                builder.Connect(term if i == 0 else term.get_output_port(), adder.get_input_port(i))
+            x_reflex = adder.get_output_port()
+        else:
+            x_reflex = targets[arm]
+        if ablation in ("fixed_stiffness", "wrench_only", "delta_x_force", "manual"):
+            Phi_K = constant(f"{arm}_phi_base", phi_base)
+        elif ablation == "isotropic":
+            Phi_K = constant(f"{arm}_phi_isotropic", np.ones(3))
+        if ablation in ("no_force", "delta_x_force"):
+            F_ref = constant(f"{arm}_no_force", np.zeros(3))
+        elif ablation == "manual":
+            F_ref = constant(f"{arm}_manual_force", manual[arm])
+        g = constant(f"{arm}_ungated", [1.0]) if ablation == "ungated" else gates[arm].GetOutputPort("gate")
+        builder.Connect(g, vic.GetInputPort("gate"))
+        builder.Connect(gates[arm].GetOutputPort("contact_force"), vic.GetInputPort("contact_force"))
+        reflex_out = {"x_reflex": x_reflex, "F_ref": F_ref, "Phi_K": Phi_K}
+        if faults.reflex_output.mode != "none" and faults.reflex_output.arm == arm:
+            fault = builder.AddNamedSystem("reflex_output_fault", ReflexOutputFault(
+                faults.reflex_output, scenario.station.time_step, name="reflex_output_fault"))
+            for port, source in reflex_out.items():
+                builder.Connect(source, fault.GetInputPort(port))
+            reflex_out = {port: fault.GetOutputPort(port) for port in reflex_out}
+            builder.ExportOutput(fault.GetOutputPort("fault_log"), "faults.reflex_output")
+        for port, source in reflex_out.items():
+            builder.Connect(source, vic.GetInputPort(port))
+
+
 def _task_of(scenario: Scenario, backbone) -> int | None:
     """The scenario's task index for a task-conditioned backbone (one with ``task_names``)."""
     names = getattr(backbone, "task_names", None)
     return None if names is None else task_index(scenario.task, names)
 
 
-def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None) -> Diagram:
+def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None,
+                         allow_contract: tuple[str, ...] = ()) -> Diagram:
     """The full UniReflex diagram (DESIGN §1) for `scenario`, with a frozen `backbone`
     (a ``ChunkBackbone``; a multi-task one gets the padded observation and the scenario's task)
     and a `reflex` network — or, with ``reflex=None``, the frozen policy alone under fixed
@@ -122,6 +256,12 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None)
     GRU and that arm's VIC) or an ``OverrunChunkPolicy`` as ``chunk_policy``; their logs are
     exported as ``faults.wrench``, ``faults.reflex_output`` and ``faults.policy_overrun``.
 
+    A trained reflex carries its deployment contract (``reflex_contract``: the rates, latency,
+    chunk refresh, feedback layout and gate it was trained for); a scenario that differs is
+    refused, naming the setting and both values (`allow_contract`: keys an experiment varies on
+    purpose). ``controllers.ablation`` selects which reflex outputs reach the VICs
+    (``controllers_config.ABLATIONS``).
+
     Before simulating, call ``diagram.GetSubsystemByName("station").initialize_grasps(context)``
     on the root context (see ``BimanualStation``).
     """
@@ -135,6 +275,8 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None)
             f"reflex (feedback_dim={reflex.feedback_dim}, latent_dim={reflex.latent_dim}, "
             f"horizon={reflex.horizon}) does not fit backbone (latent_dim={backbone.latent_dim}, "
             f"horizon={backbone.horizon}) and feedback_dim={FEEDBACK_DIM}")
+    if reflex is not None:
+        check_reflex_contract(reflex, scenario, backbone, allow_contract)
     controllers, faults = scenario.controllers, scenario.faults
     execute_steps = controllers.policy.resolved_execute_steps(backbone)
     if not 1 <= execute_steps <= backbone.horizon:
@@ -157,44 +299,23 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None)
 
     # Each arm's wrist wrench as its consumers read it: the station's, or a faulty sensor's.
     wrench = {arm: station.GetOutputPort(f"{arm}.wrench") for arm in ARMS}
-    reflex_wrench = dict(wrench)
     if faults.wrench.mode != "none":
         fault = builder.AddNamedSystem("wrench_fault", WrenchFault(
             faults.wrench, scenario.station.time_step, name="wrench_fault"))
         builder.Connect(wrench[faults.wrench.arm], fault.GetInputPort("wrench"))
         wrench[faults.wrench.arm] = fault.GetOutputPort("wrench")
-        reflex_wrench[faults.wrench.arm] = fault.GetOutputPort("wrench_finite")
         builder.ExportOutput(fault.GetOutputPort("fault_log"), "faults.wrench")
 
-    # 2. The fast reflex reads the hooked latent z, the chunk count and the feedback e_t.
-    if reflex is not None:
-        gru = builder.AddSystem(GruReflex(reflex, controllers.reflex.period))
-        builder.Connect(policy.GetOutputPort("z"), gru.GetInputPort("z"))
-        builder.Connect(policy.GetOutputPort("chunk_count"), gru.GetInputPort("chunk_count"))
-        feedback = builder.AddNamedSystem("reflex_feedback",
-                                          Multiplexer([size for _, size in FEEDBACK_PORTS]))
-        for i, (port, _) in enumerate(FEEDBACK_PORTS):
-            arm, name = port.split(".")
-            source = reflex_wrench[arm] if name == "wrench" else station.GetOutputPort(port)
-            builder.Connect(source, feedback.get_input_port(i))
-        builder.Connect(feedback.get_output_port(), gru.GetInputPort("feedback"))
-        pose = builder.AddNamedSystem("reflex_pose", Multiplexer([9, 9]))
-        for i, arm in enumerate(ARMS):
-            builder.Connect(station.GetOutputPort(f"{arm}.tcp_pose"), pose.get_input_port(i))
-        builder.Connect(pose.get_output_port(), gru.GetInputPort("pose"))
-    else:  # fixed impedance: g = 0, so the VICs never read the (zero) reflex inputs
-        no_reflex = {name: builder.AddNamedSystem(f"no_reflex_{name}", ConstantVectorSource(
-            np.zeros(size))) for name, size in (("gate", 1), ("x_reflex", 9), ("F_ref", 3),
-                                                ("Phi_K", 3))}
-
-    # 3. Per arm: the contact gate and the variable impedance controller. The pose targets of
-    #    both arms come from one port (one Python call per plant step), split in C++.
+    # 2. Per arm: the variable impedance controller on the chunk's pose target, and (with a
+    #    reflex) the contact gate, which takes out the weight of what its hand holds (the load
+    #    setting) and is held off at start-up, around grasp changes and on the safe stop.
     pose_targets = builder.AddNamedSystem("pose_targets", Demultiplexer([9] * len(ARMS)))
     builder.Connect(policy.GetOutputPort("pose_targets"), pose_targets.get_input_port())
+    vics, gates, targets = {}, {}, {}
     for a, arm in enumerate(ARMS):
         control_plant, tcp = make_arm_control_plant(arm_base_pose(scenario.station, arm),
                                                     payload=station.load_setting(arm))
-        vic = builder.AddNamedSystem(f"{arm}_vic", VariableImpedanceController(
+        vic = vics[arm] = builder.AddNamedSystem(f"{arm}_vic", VariableImpedanceController(
             control_plant, tcp, controllers.vic, station.initial_positions[arm], name=f"{arm}_vic",
             safety=controllers.safety, tank=controllers.energy_tank,
             period=scenario.station.time_step))
@@ -213,30 +334,26 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None)
                             bias.GetInputPort("gripper_target"))
             pose_target = bias.GetOutputPort("biased_pose_target")
         builder.Connect(pose_target, vic.GetInputPort("pose_target"))
-        if reflex is not None:
-            gate = builder.AddNamedSystem(f"{arm}_gate", ContactGate(
-                controllers.gate, name=f"{arm}_gate", arming=True))
-            builder.Connect(wrench[arm], gate.GetInputPort("wrench"))
-            builder.Connect(gate.GetOutputPort("gate"), vic.GetInputPort("gate"))
-            builder.Connect(station.GetOutputPort(f"{arm}.grasp_status"), gate.GetInputPort("held"))
-            if vic.supervised:
-                builder.Connect(vic.GetOutputPort("safe_stop"), gate.GetInputPort("inhibit"))
-            reflex_out = {port: gru.GetOutputPort(f"{arm}.{port}")
-                          for port in ("x_reflex", "F_ref", "Phi_K")}
-            if faults.reflex_output.mode != "none" and faults.reflex_output.arm == arm:
-                fault = builder.AddNamedSystem("reflex_output_fault", ReflexOutputFault(
-                    faults.reflex_output, scenario.station.time_step, name="reflex_output_fault"))
-                for port, source in reflex_out.items():
-                    builder.Connect(source, fault.GetInputPort(port))
-                reflex_out = {port: fault.GetOutputPort(port) for port in reflex_out}
-                builder.ExportOutput(fault.GetOutputPort("fault_log"), "faults.reflex_output")
-            for port, source in reflex_out.items():
-                builder.Connect(source, vic.GetInputPort(port))
-        else:
-            for port, source in no_reflex.items():
-                builder.Connect(source.get_output_port(), vic.GetInputPort(port))
+        targets[arm] = pose_target
         builder.Connect(vic.GetOutputPort("torque"), station.GetInputPort(f"{arm}.actuation"))
         builder.ExportOutput(policy.GetOutputPort(f"{arm}.gripper_target"), f"{arm}.gripper_target")
+        if reflex is None:
+            continue
+        gate = gates[arm] = builder.AddNamedSystem(f"{arm}_gate", ContactGate(
+            controllers.gate, name=f"{arm}_gate", arming=True,
+            held_weight=station.held_object_mass(arm) * GRAVITY))
+        builder.Connect(wrench[arm], gate.GetInputPort("wrench"))
+        builder.Connect(station.GetOutputPort(f"{arm}.grasp_status"), gate.GetInputPort("held"))
+        if vic.supervised:
+            builder.Connect(vic.GetOutputPort("safe_stop"), gate.GetInputPort("inhibit"))
+
+    if reflex is None:  # fixed impedance: g = 0, so the VICs never read the (zero) reflex inputs
+        for name, size in (("gate", 1), ("x_reflex", 9), ("F_ref", 3), ("Phi_K", 3)):
+            source = builder.AddNamedSystem(f"no_reflex_{name}", ConstantVectorSource(np.zeros(size)))
+            for vic in vics.values():
+                builder.Connect(source.get_output_port(), vic.GetInputPort(name))
+    else:
+        _add_reflex(builder, scenario, station, policy, reflex, gates, vics, targets)
 
     for name in EXPORTED_STATION_OUTPUTS + tuple(
             n for n in OPTIONAL_STATION_OUTPUTS if station.HasOutputPort(n)):

@@ -3,6 +3,7 @@ fixed impedance) in its task's station, scored by the task's physical success te
 success counts of many episodes with their confidence intervals."""
 
 import math
+import time
 
 import numpy as np
 
@@ -10,25 +11,67 @@ from .diagram import MakeUniReflexDiagram
 from .rollout import EpisodeLog, run_episode
 from .tasks import TASKS
 
-# What the success tests read, beside time and gripper (task_state where the task has it).
-SUCCESS_PORTS = ("keypoints_true", "object_contact_forces")
+# What the success tests and the force error read, beside time and gripper (task_state where
+# the task has it).
+SUCCESS_PORTS = ("keypoints_true", "object_contact_forces", "left.wrench", "right.wrench")
+GRAVITY = np.array([0.0, 0.0, -9.81])
+
+
+def contact_force(scenario, arrays: dict, layout, held_masses: dict) -> tuple[np.ndarray, np.ndarray, float]:
+    """((N,) the force the task's contact arm exerts along the task's contact axis [N] — its
+    wrist wrench, the weight of what it holds taken out, as the demonstrations measure it —,
+    (N,) bool where the task's contact is engaged (its own test, else the first contact pair's
+    force above ``teleop.contact_threshold``), the task's target force [N])."""
+    task, cfg = TASKS[scenario.task], getattr(scenario, scenario.task)
+    script = task.teleop_script(layout, cfg, scenario.teleop)
+    a = ("left", "right").index(script.contact_arm)
+    held = np.asarray(arrays["gripper"])[:, a, None] * held_masses.get(script.contact_arm, 0.0) * GRAVITY
+    force = (np.asarray(arrays[f"{script.contact_arm}.wrench"])[:, 3:] - held) @ script.contact_axis
+    if script.engaged is not None:
+        engaged = np.asarray(script.engaged(arrays), bool)
+    else:
+        pair = np.asarray(arrays["object_contact_forces"])[:, :3]
+        engaged = np.linalg.norm(pair, axis=1) > scenario.teleop.contact_threshold
+    return force, engaged, float(cfg.target_force)
+
+
+def task_force_error(scenario, arrays: dict, layout, held_masses: dict) -> dict[str, float]:
+    """F-err (paper Eq. 8) of the contact arm's force along the task's contact axis against the
+    task's target force (``{task}.target_force``: what a good demonstration exerts — never a
+    reflex's own F_ref), over the samples where the task's contact is engaged: Σ|F − F*| / Σ F*;
+    NaN with no engaged sample. Also the mean engaged force and how long it was engaged [s]."""
+    force, engaged, target = contact_force(scenario, arrays, layout, held_masses)
+    dt = float(np.median(np.diff(arrays["time"]))) if len(arrays["time"]) > 1 else 0.0
+    if not engaged.any():
+        return {"F_err": float("nan"), "contact_force_N": float("nan"), "engaged_s": 0.0}
+    return {"F_err": float(np.abs(force[engaged] - target).sum() / (target * engaged.sum())),
+            "contact_force_N": float(force[engaged].mean()), "engaged_s": dt * float(engaged.sum())}
 
 
 def evaluate_episode(scenario, backbone, reflex=None, duration: float | None = None,
-                     progress: bool = False) -> dict[str, float]:
+                     progress: bool = False) -> dict:
     """Rolls `backbone` (+ `reflex`; None: fixed impedance) out for `duration` (default the
-    scenario's) and returns the task's success dict (``phase_I``, ``phase_II``, …) plus the
-    number of grasp events, ``safety_stops`` (arms whose safe stop tripped) and ``sim_blowup``
-    (1.0 if the simulation blew up and the episode was ended early: its success is scored on
-    what was recorded). It never raises for what happens inside the simulation."""
+    scenario's) and returns ``score_episode`` of it plus the wall time [s]. It never raises for
+    what happens inside the simulation."""
+    start = time.perf_counter()
     log = evaluate_episode_log(scenario, backbone, reflex, duration, progress=progress)
+    return {**score_episode(scenario, log), "wall_s": time.perf_counter() - start}
+
+
+def score_episode(scenario, log: EpisodeLog) -> dict:
+    """The task's success dict (``phase_I``, ``phase_II``, …) of an episode's log plus the
+    number of grasp events, ``safety_stops`` (arms whose safe stop tripped) and their limits
+    (``trips``: "arm:limit" names), ``sim_blowup`` (1.0 if the simulation blew up and the
+    episode was ended early: its success is scored on what was recorded) and the force error
+    against the task's target (``task_force_error``)."""
     arrays = dict(log.arrays)
     arrays.setdefault("task_state", np.zeros((len(arrays["time"]), 0)))
     result = TASKS[scenario.task].success(getattr(scenario, scenario.task), arrays, log.layout)
     grasps = [e for e in log.events if " grasps " in e or " releases " in e]
-    return {**result, "grasp_events": float(len(grasps)),
-            "safety_stops": float(sum(r is not None for r in log.safety.values())),
-            "sim_blowup": float(log.status == "sim_blowup")}
+    trips = [f"{arm}:{r['limit']}" for arm, r in log.safety.items() if r is not None]
+    return {**result, "grasp_events": float(len(grasps)), "safety_stops": float(len(trips)),
+            "trips": trips, "sim_blowup": float(log.status == "sim_blowup"),
+            **task_force_error(scenario, arrays, log.layout, log.held_masses)}
 
 
 def evaluate_episode_log(scenario, backbone, reflex=None, duration: float | None = None,

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from .controllers_config import ABLATIONS
 from .io import atomic_write_bytes
 
 REGENERATE = "python diagrams/render.py"
@@ -111,6 +112,16 @@ def _tcp_bias(scenario):
     return _unireflex(replace(scenario, tcp_bias=replace(scenario.tcp_bias, enabled=True)).validate())
 
 
+def _ablation(name: str) -> Callable:
+    """The builder of UniReflex under ``controllers.ablation = name``."""
+    def build(scenario):
+        from dataclasses import replace
+
+        return _unireflex(replace(scenario, controllers=replace(scenario.controllers,
+                                                                ablation=name)).validate())
+    return build
+
+
 def _station(scenario):
     from .station.bimanual_station import MakeBimanualStation
 
@@ -131,6 +142,8 @@ VARIANTS = (
                    lambda scenario: _unireflex(scenario, multitask=True)),
     DiagramVariant("station", "MakeBimanualStation alone: plant, arm sensors, task objects, "
                    "keypoint noise, every port exported", _station),
+    *(DiagramVariant(f"ablation_{name}", f"ablation {name!r} (paper Table 2): {text}",
+                     _ablation(name)) for name, text in ABLATIONS.items() if name != "none"),
 )
 
 

@@ -1,6 +1,7 @@
 """Plots people would rather look at than read."""
 
 import io
+import textwrap
 
 import matplotlib
 
@@ -29,9 +30,9 @@ def plot_demonstration_forces(demo: Demonstration, path) -> None:
               label=r"$F_\mathrm{intent} = K_\mathrm{virtual}\,\Delta x$ (normal)")
     ax_f.set_ylabel("normal contact force [N]")
     s = demo.summary()
-    variables = ", ".join(f"{k} {v:.1f}" for k, v in demo.info.items())
-    ax_f.set_title(f"teleoperation ({variables}): "
-                   f"r = {s['intent_vs_measured_correlation_phase_II']:.3f} over Phase II")
+    variables = textwrap.fill(", ".join(f"{k} {v:.1f}" for k, v in demo.info.items()), 110)
+    ax_f.set_title(f"teleoperation: r = {s['intent_vs_measured_correlation_phase_II']:.3f} "
+                   f"(measured vs intent) over Phase II\n{variables}", fontsize=9)
     ax_f.legend(loc="upper left", fontsize=8)
     ax_f.grid(alpha=0.3)
     arm = ARMS.index(demo.contact_arm)

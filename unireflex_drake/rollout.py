@@ -130,6 +130,7 @@ class EpisodeLog:
     safety: dict[str, dict | None] = field(default_factory=dict)
     faults: list[dict] = field(default_factory=list)
     layout: object = None  # the station's task layout (what the task's success test reads)
+    held_masses: dict = field(default_factory=dict)  # arm -> mass [kg] of what it grasps
 
     def digest(self) -> str:
         """SHA-256 of everything the log recorded (bit-exact: array bytes, dtypes, shapes, text;
@@ -252,7 +253,8 @@ def _rollout(diagram, duration, ports, faults, check_period, progress, grasp_tol
     arrays = {name: np.asarray(values[:n], float) for name, values in samples.items()}
     return simulator, EpisodeLog(status, message, float(context.get_time()), events, arrays,
                                  _safety_records(diagram, context, events),
-                                 records + _fault_records(diagram, context), station.layout)
+                                 records + _fault_records(diagram, context), station.layout,
+                                 {arm: station.held_object_mass(arm) for arm in ARMS})
 
 
 def _safety_records(diagram, context, events: list[str]) -> dict:

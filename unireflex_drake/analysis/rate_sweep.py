@@ -97,8 +97,9 @@ def run_trial(trial: Trial) -> dict:
     signals = [f"{trial.arm}.wrench", f"{trial.arm}_vic/gate", "disturbance_scale"]
     if reflex is not None:
         signals.append(f"gru_reflex/{trial.arm}.F_ref")
-    log = run_episode(MakeUniReflexDiagram(scenario, backbone, reflex), trial.duration, signals,
-                      faults=scenario.faults, seed=scenario.seed)
+    # The latency axis deploys each rate's reflex at latencies it was not trained at, on purpose.
+    log = run_episode(MakeUniReflexDiagram(scenario, backbone, reflex, allow_contract=("latency",)),
+                      trial.duration, signals, faults=scenario.faults, seed=scenario.seed)
     record = {**asdict(trial), "status": log.status, "events": log.events}
     if log.status != "ok":  # a rollout that fails is reported, never lost
         return {**record, "disturbed": False, "T_rec": math.nan, "F_err": math.nan,

@@ -32,7 +32,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..diagram import FEEDBACK_PORTS, MakeUniReflexDiagram, holding_networks
+from ..diagram import MakeUniReflexDiagram, holding_networks
+from ..networks.reflex_feedback import FEEDBACK
 from ..io import atomic_write_bytes, atomic_write_json
 from ..pose import pose_from_transform
 from ..scenario import Scenario, load_scenario
@@ -161,16 +162,16 @@ def latency_paths(diagram, schedule: Schedule, arm: str = "right", *, gate_step_
             description=f"wrist wrench step of {np.abs(delta).max():g} N → {arm}_gate → g at "
                         f"{arm}_vic → torque (gate: filter τ = {fmt_s(params.filter_time_constant)}, "
                         f"debounce_on = {fmt_s(params.debounce_on)})"), gate_step_at))
-        index = [name for name, _ in FEEDBACK_PORTS].index(f"{arm}.wrench")
+        index = [name for name, _ in FEEDBACK].index(f"{arm}.gate")
         gru = _stage(schedule, "gru_reflex", "one GRU step on the feedback")
-        # g > 0 only once the GRU has updated: its outputs are all zero before (no valid pose)
+        # g > 0 only once the GRU has updated: its outputs are all zero before
         g_on = next_tick_ns(plant, next_tick_ns(gru, to_ns(t0), False), True) / 1e9
         paths.append((LatencyPath(
-            "reflex (GRU)", ("reflex_feedback", index), delta, probe, (gru, plant),
+            "reflex (GRU)", ("reflex_feedback", index), np.ones(1), probe, (gru, plant),
             holds=(Stimulus(f"{arm}_vic", "gate", np.zeros(1)),
-                   Stimulus(f"{arm}_vic", "gate", np.array([gate_hold]), g_on)), base=w0,
-            description=f"the {arm} wrench in the GRU's feedback stepped → gru_reflex → "
-                        f"x_reflex, F_ref, Φ_K at {arm}_vic (its gate held at g = {gate_hold:g}) "
+                   Stimulus(f"{arm}_vic", "gate", np.array([gate_hold]), g_on)), base=np.zeros(1),
+            description=f"the {arm} gate in the GRU's feedback stepped 0 → 1 → gru_reflex → "
+                        f"Δx, F_ref, Φ_K at {arm}_vic (its gate held at g = {gate_hold:g}) "
                         f"→ torque"), None))
     chunk = [_stage(schedule, "chunk_policy", "samples the observation, infers a chunk")]
     if len(schedule.periodic("chunk_policy")) > 1:

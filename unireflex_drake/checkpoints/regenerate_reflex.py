@@ -1,7 +1,7 @@
 """Regenerates the shipped reflex checkpoints (Stage II on each shipped backbone).
 
     python -m unireflex_drake.checkpoints.regenerate_reflex [--data data/demos.zarr]
-        [--epochs 25] [--kinds dp flow wam] [--threads 2] [--overwrite]
+        [--epochs 20] [--kinds dp flow wam] [--threads 2] [--overwrite]
 
 For each kind: Stage II (training/stage2.py, seeded) on every task of `data` — the dataset the
 backbones were trained on (``regenerate`` collects it) — on top of the frozen shipped backbone,
@@ -21,7 +21,7 @@ from unireflex_drake.checkpoints import HERE, checkpoint_path, reflex_checkpoint
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", default="data/demos.zarr")
-    parser.add_argument("--epochs", type=int, default=25)
+    parser.add_argument("--epochs", type=int, default=20)
     parser.add_argument("--kinds", nargs="+", default=["dp", "flow", "wam"])
     parser.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1))
     parser.add_argument("--overwrite", action="store_true", help="replace existing checkpoints")

@@ -20,11 +20,10 @@ With P = action_period / dt fast samples per action (dt = the episode's log peri
   j = 0..T_slow−1 (past the end the last sample repeats, ``action_mask`` False there).
 - Stage II window at each chunk start s = k·C, C = execute_steps·P: the fast samples
   s .. s + T_slow·P − 1 (what the reflex runs over while that chunk's z is current): feedback
-  signals (default ``wrench``, ``x_slave``, ``tcp_velocity``), targets ``x_reflex`` (the slave
-  pose by default, see Stage2Windows), ``F_ref`` = F_intent, ``K_label``, plus ``obs`` (the
-  Stage I observation history at s − D, D the inference latency in samples: a chunk that takes
-  effect at s was sampled from what the policy saw L earlier, from which the frozen backbone
-  gives z) and ``pose0`` = x_slave[s] (both arms, 18: h₀'s pose).
+  signals (default ``x_slave``), label fields ``delta_x`` (x_master − x_slave), ``F_intent``,
+  ``K_label``, plus ``obs`` (the Stage I observation history at s − D, D the inference latency
+  in samples: a chunk that takes effect at s was sampled from what the policy saw L earlier,
+  from which the frozen backbone gives z) and ``pose0`` = x_slave[s] (both arms, 18: h₀'s pose).
 """
 
 from __future__ import annotations
@@ -42,8 +41,8 @@ from .store import EpisodeStore, array_digest
 ARMS = ("left", "right")  # axis 1 of every per-arm field (station.bimanual_station.ARMS)
 # Defaults of controllers.policy (ChunkPolicyConfig) and the backbones' horizon T_slow.
 ACTION_PERIOD, EXECUTE_STEPS, HORIZON = 0.1, 8, 16
-# The reflex's feedback e_t (diagram.FEEDBACK_PORTS): wrenches, TCP poses, TCP velocities.
-STAGE2_FEEDBACK = ("wrench", "x_slave", "tcp_velocity")
+# The logged signals Stage II windows carry by default (its feedback is built from them).
+STAGE2_FEEDBACK = ("x_slave",)
 
 
 class CorruptEpisodeError(Exception):
@@ -257,41 +256,28 @@ class Stage2Windows(_Windows):
     """Stage II windows: fast sequences of T_slow·P samples from each chunk start k·C.
 
     Item: ``obs`` (n_obs, 3K+20) at the chunk start less the latency and ``pose0`` (18,) at the
-    chunk start; over the window ``time`` (L,), each feedback field (L, 2, ...), ``x_reflex``
-    (L, 2, 9) = `pose_target`, ``F_ref`` (L, 2, 3) = F_intent, ``K_label`` (L, 2, 3, 3),
-    ``phase`` (L,), ``mask`` (L,) bool (False past the episode's end, where the last sample
-    repeats); ``episode``, ``t``.
+    chunk start; over the window ``time`` (L,), each `feedback` field (L, 2, ...), the label
+    fields ``delta_x`` (L, 2, 3), ``F_intent`` (L, 2, 3), ``K_label`` (L, 2, 3, 3), ``gripper``
+    (L, 2), ``phase`` (L,), ``mask`` (L,) bool (False past the episode's end, where the last
+    sample repeats); ``episode``, ``t``. `latency` [s] delays ``obs``: the observation a chunk
+    taking effect at s was sampled from (a whole number of samples, ≥ 0)."""
 
-    `pose_target` "x_slave" (default) teaches x_reflex the pose the demonstration reached while
-    exerting F_intent: in Phase II the VIC adds g·F_ref to K(t)(x_reflex − x), so targeting the
-    master pose (which lies Δx into the surface) would count the push twice, K(t)Δx + F_intent.
-    "x_master" gives the master pose. `lookahead` [s] takes the target that much later (a pose
-    to go to, not the one the arm is at: with 0, x_reflex = where the arm is, and an arm that
-    follows it stands still). `latency` [s] delays ``obs``: the observation a chunk taking effect
-    at s was sampled from. Both are whole numbers of samples, ≥ 0."""
-
-    POSE_TARGETS = ("x_slave", "x_master")
+    LABELS = ("delta_x", "F_intent", "K_label", "gripper")
 
     def __init__(self, episodes: Sequence[Episode], horizon: int = HORIZON,
                  action_period: float = ACTION_PERIOD, execute_steps: int = EXECUTE_STEPS,
-                 n_obs: int = 1, feedback: Sequence[str] = STAGE2_FEEDBACK,
-                 pose_target: str = "x_slave", latency: float = 0.0, lookahead: float = 0.0):
+                 n_obs: int = 1, feedback: Sequence[str] = STAGE2_FEEDBACK, latency: float = 0.0):
         if not 1 <= execute_steps <= horizon or n_obs < 1:
             raise ValueError(f"need 1 <= execute_steps <= horizon and n_obs >= 1, got "
                              f"{execute_steps}, {horizon}, {n_obs}")
-        if pose_target not in self.POSE_TARGETS:
-            raise ValueError(f"pose_target must be one of {self.POSE_TARGETS}, got {pose_target!r}")
-        for name, value in (("latency", latency), ("lookahead", lookahead)):
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be finite and >= 0 s, got {value}")
+        if not (np.isfinite(latency) and latency >= 0):
+            raise ValueError(f"latency must be finite and >= 0 s, got {latency}")
         self.feedback = tuple(feedback)
-        self.targets = {"x_reflex": pose_target, "F_ref": "F_intent", "K_label": "K_label"}
-        _require(episodes, {"time", "phase", "x_slave", *self.feedback, *self.targets.values()})
+        _require(episodes, {"time", "phase", "x_slave", *self.feedback, *self.LABELS})
         self.stage1 = Stage1Windows(episodes, n_obs=n_obs, horizon=1, action_period=action_period)
         self.episodes = list(episodes)
         self.period = self.stage1.period
         self.delay = [0 if latency == 0 else samples_per(latency, e) for e in episodes]
-        self.ahead = [0 if lookahead == 0 else samples_per(lookahead, e) for e in episodes]
         self.length = [horizon * P for P in self.period]  # L per episode
         self.index = np.array([(k, s) for k, e in enumerate(episodes)
                                for s in range(0, e.n, execute_steps * self.period[k])],
@@ -307,8 +293,6 @@ class Stage2Windows(_Windows):
         obs_idx = np.maximum(s - self.delay[k] - P * np.arange(self.stage1.n_obs - 1, -1, -1), 0)
         item = {"obs": self.stage1.obs[k][obs_idx], "pose0": arrays["x_slave"][s].reshape(-1),
                 "time": arrays["time"][idx], "phase": arrays["phase"][idx], "mask": mask}
-        item.update({name: arrays[name][idx] for name in self.feedback})
-        item.update({target: arrays[field][idx] for target, field in self.targets.items()})
-        item["x_reflex"] = arrays[self.targets["x_reflex"]][np.minimum(idx + self.ahead[k], n - 1)]
+        item.update({name: arrays[name][idx] for name in (*self.feedback, *self.LABELS)})
         item.update(episode=np.int64(k), t=np.int64(s))
         return item

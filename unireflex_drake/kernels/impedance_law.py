@@ -1,11 +1,12 @@
 """The variable impedance law of one arm, compiled (``VariableImpedanceController`` calls it).
 
-    τ = Jᵀ(K(t)·x̃ + D(t)·ẋ̃ + g·F_ref) + (I − Jᵀ J̄ᵀ) τ_posture − τ_g(q) [+ C(q, v)v]
+    τ = Jᵀ(K(t)·x̃ + D(t)·ẋ̃ + g·F̂_ref) + (I − Jᵀ J̄ᵀ) τ_posture − τ_g(q) [+ C(q, v)v]
 
 with x̃ the error to the target blended by g (the chunk's pose in Phase I, x_reflex in Phase II),
 K(t) = diag(k_rotational, clip((1 − g)·k_base + g·(k_min + (k_max − k_min)·Φ_K))) (paid from the
 energy tank, ``kernels/energy_tank.py``), D = 2ζ√(KΛ) with Λ = (J M⁻¹ Jᵀ)⁻¹ (``critical_damping``),
-ẋ̃ = −J v, ‖F_ref‖ ≤ force_limit, τ_posture = k_n (q_nominal − q) − d_n v projected into the
+ẋ̃ = −J v, F̂_ref = F_ref with ‖F_ref‖ ≤ force_limit, then bounded by the contact it presses on
+(``contact_bounded_force``), τ_posture = k_n (q_nominal − q) − d_n v projected into the
 dynamically consistent null space (J̄ = M⁻¹JᵀΛ). ``command`` then hands the torque to the
 supervisor's clamp and rate limiter (``kernels/supervisor.py``).
 
@@ -30,7 +31,8 @@ from .supervisor import COMMAND, SUPERVISOR, limit_torque
 LAW = Layout(k_base=3, k_rotational=3, k_rotational_request=3, k_min=1, k_max=1, k_lower=1,
              k_upper=1, damping_ratio=1, force_limit=1, nullspace_stiffness=1,
              nullspace_damping=1, coriolis=1, q_nominal=7, tau_bound=7, damping_bound=6,
-             safety=1, tank=1, tank_min_energy=1, reflex_force_bound=1, rate_step=1, period=1)
+             safety=1, tank=1, tank_min_energy=1, reflex_force_bound=1, rate_step=1, period=1,
+             force_margin=1)
 # What ``command`` reports beside the command.
 OK, NON_FINITE_STATE, NON_FINITE_TARGET, DEGENERATE_TARGET = 0, 1, 2, 3
 
@@ -41,6 +43,7 @@ _NSK, _NSD = LAW.offset("nullspace_stiffness"), LAW.offset("nullspace_damping")
 _COR, _QN, _DB, _TB = LAW.offset("coriolis"), LAW.offset("q_nominal"), LAW.offset("damping_bound"), LAW.offset("tau_bound")
 _SAFE, _TANK, _TMIN = LAW.offset("safety"), LAW.offset("tank"), LAW.offset("tank_min_energy")
 _RFB, _RATE, _PER = LAW.offset("reflex_force_bound"), LAW.offset("rate_step"), LAW.offset("period")
+_MARGIN = LAW.offset("force_margin")
 _C_TAU_REQUEST, _C_K_REQUEST, _C_K, _C_D_REQUEST = (COMMAND.offset(n) for n in ("tau_request", "k_request", "k", "d_request"))
 _C_SPEED, _C_OMEGA, _C_POSE, _C_TANK_COST = (COMMAND.offset(n) for n in ("speed", "omega", "pose", "tank_cost"))
 _C_DISSIPATED, _C_REFLEX_FAULT, _C_REFLEX_VALUE = (COMMAND.offset(n) for n in ("dissipated", "reflex_fault", "reflex_value"))
@@ -91,6 +94,25 @@ def stiffness_request(law, g, Phi_K):
 
 
 @njit(cache=True)
+def contact_bounded_force(F, contact_force, margin, out):
+    """Writes into `out` (3,) the force command F (3, on the environment) bounded per world
+    axis by the reaction it presses against: within [min(0, r) − margin, max(0, r) + margin]
+    for r = −contact_force, the force the hand already exerts (``contact_force``: what the
+    environment exerts on the hand, the held load taken out).
+
+    Why (the closed-loop review's findings 3–4 and the Flip trace): a force reference is only
+    tracked against a reaction. Where none pushes back — free motion, a contact just lost — the
+    excess accelerates the arm; where two arms press on one object (a held stop, a held board),
+    the arm whose F_ref exceeds the other's push moves the object (F_ref 28 N against a 20 N
+    push walked Flip's stop 2.3 cm into the box). Bounded, the force can lead the reaction by
+    `margin` (so it still builds up a press, one margin ahead of what the surface returns) but
+    never run away from it; the spring K·x̃ stays the only term that acts without contact."""
+    for i in range(3):
+        r = -contact_force[i]
+        out[i] = min(max(F[i], min(0.0, r) - margin), max(0.0, r) + margin)
+
+
+@njit(cache=True)
 def _all_finite(x):
     for value in x:
         if not math.isfinite(value):
@@ -99,10 +121,12 @@ def _all_finite(x):
 
 
 @njit(cache=True)
-def command(chain, law, x, target, gate, x_reflex, F_ref, Phi_K, supervisor, tripped, out):
+def command(chain, law, x, target, gate, x_reflex, F_ref, Phi_K, contact_force, supervisor,
+            tripped, out):
     """Writes the command (COMMAND.size,) into `out` and returns a status, for the arm state
     x = [q; v] (14,), the chunk's pose `target` (9,), the gate g (a float), the reflex's
-    x_reflex (9,), F_ref (3,), Φ_K (3,), the supervisor's state (SUPERVISOR.size,) and whether
+    x_reflex (9,), F_ref (3,), Φ_K (3,), the contact force on the hand (3,; read only with a
+    finite ``force_margin``), the supervisor's state (SUPERVISOR.size,) and whether
     its safe stop has tripped. (Writing into a caller's buffer, e.g. the output port's own,
     returns no array: boxing one costs more than the law's arithmetic.)
 
@@ -124,7 +148,7 @@ def command(chain, law, x, target, gate, x_reflex, F_ref, Phi_K, supervisor, tri
         non_finite = not g <= 0.0
         g = 0.0
     elif not (math.isfinite(g) and _all_finite(x_reflex) and _all_finite(F_ref)
-              and _all_finite(Phi_K)):
+              and _all_finite(Phi_K) and _all_finite(contact_force)):
         non_finite, g = True, 0.0
     else:
         g = min(g, 1.0)
@@ -201,8 +225,13 @@ def command(chain, law, x, target, gate, x_reflex, F_ref, Phi_K, supervisor, tri
     if g > 0.0:
         norm = math.sqrt(F_ref[0] * F_ref[0] + F_ref[1] * F_ref[1] + F_ref[2] * F_ref[2])
         scale = g * min(1.0, law[_FLIM] / norm) if norm > 0.0 else 0.0  # ‖F_ref‖ clamp
+        F_hat = np.empty(3)
         for i in range(3):
-            F[3 + i] += scale * F_ref[i]
+            F_hat[i] = scale * F_ref[i]
+        if math.isfinite(law[_MARGIN]):
+            contact_bounded_force(F_hat, contact_force, g * law[_MARGIN], F_hat)
+        for i in range(3):
+            F[3 + i] += F_hat[i]
         if law[_SAFE] > 0.5:
             worst = Phi_K[0]
             for i in range(1, 3):

@@ -11,7 +11,7 @@ runs, with e the raw feedback and t the step (clamped to the tables' last row):
     gᵢ = G[t] + W_ia a,   gₕ = W_hh h + b_hh                 GRU input and hidden maps
     r, z = σ(gᵢ,r + gₕ,r), σ(gᵢ,z + gₕ,z);  n = tanh(gᵢ,n + r ⊙ gₕ,n);  h' = (1 − z) ⊙ n + z ⊙ h
     d  = SiLU(D[t] + W_dh h' + W_da a);  d = SiLU(W_2 d + b_2);  y = W_3 d + b_3
-    out = σ(y) where ``sigmoid`` else y ⊙ σ_out + μ_out, then + e · P (the pose residual map)
+    v  = y ⊙ σ_out + μ_out;  out = σ(y) where ``sigmoid``, b·tanh(v/b) where ``bounded``, else v
 
 Weights are stored transposed (input-major), so each product is a run of contiguous axpy
 loops that LLVM vectorises without reassociating sums. ``tests/test_reflex_network.py`` checks
@@ -46,7 +46,8 @@ class ReflexStepWeights(NamedTuple):
     out_mean: np.ndarray  # (O,)
     out_std: np.ndarray  # (O,)
     sigmoid: np.ndarray  # (O,) bool: outputs squashed to [0, 1]
-    residual: np.ndarray  # (F, O) feedback → output map added last (zeros if none)
+    bounded: np.ndarray  # (O,) bool: outputs bounded to (−bound, bound)
+    bound: np.float32  # [m] (Δx)
 
 
 @njit(cache=True)
@@ -108,11 +109,12 @@ def reflex_step(w, G, Dt, feedback, step, h, out, h_out):
     y = w.b_3.copy()
     _axpy_rows(w.W_3, d2, y)
     for j in range(y.shape[0]):
-        out[j] = _sigmoid(y[j]) if w.sigmoid[j] else y[j] * w.out_std[j] + w.out_mean[j]
-    for i in range(F_dim):
-        fi = float(feedback[i])
-        for j in range(y.shape[0]):
-            if w.residual[i, j] != 0.0:
-                out[j] += fi * w.residual[i, j]
+        value = y[j] * w.out_std[j] + w.out_mean[j]
+        if w.sigmoid[j]:
+            out[j] = _sigmoid(y[j])
+        elif w.bounded[j]:
+            out[j] = w.bound * math.tanh(value / w.bound)
+        else:
+            out[j] = value
     for k in range(H):
         h_out[k] = h_next[k]

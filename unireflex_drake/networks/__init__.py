@@ -10,16 +10,18 @@ from unireflex_drake.networks.diffusion_unet import DiffusionUnetBackbone, Diffu
 from unireflex_drake.networks.flow_expert import FlowExpertBackbone, FlowExpertConfig
 from unireflex_drake.networks.generative_backbone import BackboneConfig, GenerativeBackbone
 from unireflex_drake.networks.latent_hook import LatentHook
+from unireflex_drake.networks.reflex_feedback import FEEDBACK, FEEDBACK_DIM
 from unireflex_drake.networks.reflex_gru import (
-    LEFT_F_REF, LEFT_PHI_K, LEFT_X_REFLEX, REFLEX_OUTPUT_DIM, REFLEX_SLICES, RIGHT_F_REF,
-    RIGHT_PHI_K, RIGHT_X_REFLEX, ReflexGRU)
+    LEFT_DELTA_X, LEFT_F_REF, LEFT_PHI_K, REFLEX_OUTPUT_DIM, REFLEX_SLICES, RIGHT_DELTA_X,
+    RIGHT_F_REF, RIGHT_PHI_K, ReflexGRU)
 from unireflex_drake.networks.registry import BACKBONES, make_backbone, make_config
 from unireflex_drake.networks.world_action import WorldActionBackbone, WorldActionConfig
 
 __all__ = [
     "ACTION_DIM", "LEFT_POSE", "LEFT_GRIPPER", "RIGHT_POSE", "RIGHT_GRIPPER", "ChunkBackbone",
-    "MlpChunkBackbone", "REFLEX_OUTPUT_DIM", "REFLEX_SLICES", "LEFT_X_REFLEX", "LEFT_F_REF",
-    "LEFT_PHI_K", "RIGHT_X_REFLEX", "RIGHT_F_REF", "RIGHT_PHI_K", "ReflexGRU",
+    "MlpChunkBackbone", "REFLEX_OUTPUT_DIM", "REFLEX_SLICES", "LEFT_DELTA_X", "LEFT_F_REF",
+    "LEFT_PHI_K", "RIGHT_DELTA_X", "RIGHT_F_REF", "RIGHT_PHI_K", "ReflexGRU", "FEEDBACK",
+    "FEEDBACK_DIM",
     "MAX_KEYPOINTS", "OBS_DIM", "PROPRIO_DIM", "TASK_NAMES", "pad_observation", "task_index",
     "BackboneConfig", "GenerativeBackbone", "DiffusionUnetBackbone", "DiffusionUnetConfig",
     "FlowExpertBackbone", "FlowExpertConfig", "WorldActionBackbone", "WorldActionConfig",

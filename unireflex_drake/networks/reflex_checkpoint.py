@@ -5,9 +5,14 @@ its kind, latent width H, horizon T_slow and a digest of its weights (``backbone
 ``load_reflex(path, backbone)`` refuses another backbone with a message naming both. The
 safetensors metadata ``"unireflex_reflex"`` is JSON::
 
-    {"format_version": 1, "dims": {...ReflexGRU constructor arguments...},
+    {"format_version": 2, "dims": {...ReflexGRU constructor arguments...},
      "backbone": {"kind": "dp", "latent_dim": 64, "horizon": 16, "digest": "…"},
+     "contract": {...ReflexGRU.contract: rates, latency, chunk refresh, feedback, gate...},
      "parameter_dtype": "float16" | "float32", "num_parameters": N, "info": {...caller's...}}
+
+Format 2 is the reflex of ``Δx, F_ref, Φ_K`` outputs on the ``reflex_feedback.FEEDBACK``
+layout; a format-1 file (x_reflex outputs on a wrench/pose/velocity feedback) is refused,
+named, with how to regenerate.
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ from unireflex_drake.networks.checkpoint import (
 from unireflex_drake.networks.reflex_gru import ReflexGRU
 
 FORMAT_KEY = "unireflex_reflex"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 
 
 def backbone_digest(backbone: torch.nn.Module) -> str:
@@ -60,7 +65,7 @@ def save_reflex(reflex: ReflexGRU, backbone: torch.nn.Module, path: str | Path, 
         raise CheckpointError(f"reflex (H = {reflex.latent_dim}, T_slow = {reflex.horizon}) does not "
                               f"fit backbone (H = {backbone.latent_dim}, T_slow = {backbone.horizon})")
     meta = {"format_version": FORMAT_VERSION, "dims": reflex.dims,
-            "backbone": describe_backbone(backbone),
+            "backbone": describe_backbone(backbone), "contract": reflex.contract,
             "parameter_dtype": "float16" if half else "float32",
             "num_parameters": sum(p.numel() for p in reflex.parameters()), "info": dict(info or {})}
     data = safetensors.torch.save(half_state_dict(reflex, half),
@@ -112,4 +117,5 @@ def load_reflex(path: str | Path, backbone: torch.nn.Module | None = None,
     except (TypeError, ValueError) as error:
         raise CheckpointError(f"{path}: its reflex sizes {dims} do not build a ReflexGRU: {error}") from None
     load_tensors(reflex, tensors, path)
+    reflex.contract = dict(meta.get("contract") or {})
     return reflex.eval()

@@ -4,15 +4,20 @@
     u_t  = [f_slow(z'_t) ⊕ f_ext(e_t) ⊕ Emb(t)]           (4)
     h_0  = f_init(pool(z) ⊕ pose_0)                        at each new chunk
     h_t  = GRU(u_t, h_{t-1})                               (5)
-    [x_reflex, F_ref, Φ_K] = G(h_t, u_t)                   (6)-(7)
+    [Δx, F_ref, Φ_K] = G(h_t, u_t)                         (6)-(7)
 
-Feedback e_t and pose_0 are normalised inside with buffers (identity by default); the regression
-outputs (x_reflex, F_ref) are unnormalised with ``out_mean``/``out_std``; Φ_K is a sigmoid in [0, 1].
-With ``pose_feedback_columns`` (the 18 feedback entries holding both arms' measured TCP pose),
-x_reflex is a residual on the measured pose: x_reflex = pose(e_t) + Δ, the decoder giving Δ
-(normalised by ``out_mean``/``out_std``, which then hold Δ's statistics): a pose correction near
-where the arm is, as the paper's "single-step corrections", instead of an absolute pose the GRU
-would have to reproduce from its inputs.
+per arm. Δx is where the Phase II target sits relative to the chunk's pose target: the VIC's
+x_reflex = the chunk's target − [Δx; no rotation] (composed in the diagram). The labels are the
+demonstrations' Δx = x_master − x_slave: the policy commands the master's pose, so the target
+lands where the demonstrations' slave was, and F_ref = F_intent supplies the push — at the
+contact K·x̃ + F_ref = F_intent, with no path from the measured pose or velocity into the
+target (the spring stays a spring). Δx is bounded to ±``delta_x_max`` per axis (tanh).
+
+The feedback e_t is ``FEEDBACK`` (``reflex_feedback.py``): both arms' TCP pose and both gates
+g — the contact state, not the force magnitude (a reflex fed the wrench learns to echo it:
+F_intent ≈ the measured force in every demonstration). It is normalised inside with buffers
+(identity by default); Δx and F_ref are unnormalised with ``out_mean``/``out_std``; Φ_K is a
+sigmoid in [0, 1].
 """
 
 from __future__ import annotations
@@ -22,14 +27,18 @@ import math
 import torch
 from torch import Tensor, nn
 
-# Output layout (B, 30): per arm [x_reflex(9) pose, F_ref(3) force in world frame, Φ_K(3)].
-REFLEX_OUTPUT_DIM = 30
-LEFT_X_REFLEX, LEFT_F_REF, LEFT_PHI_K = slice(0, 9), slice(9, 12), slice(12, 15)
-RIGHT_X_REFLEX, RIGHT_F_REF, RIGHT_PHI_K = slice(15, 24), slice(24, 27), slice(27, 30)
-REFLEX_SLICES = {
-    "left": {"x_reflex": LEFT_X_REFLEX, "F_ref": LEFT_F_REF, "Phi_K": LEFT_PHI_K},
-    "right": {"x_reflex": RIGHT_X_REFLEX, "F_ref": RIGHT_F_REF, "Phi_K": RIGHT_PHI_K},
-}
+# Output layout (B, 18): per arm [Δx (3), F_ref (3) force on the environment, Φ_K (3)], world frame.
+ARM_OUTPUTS = (("delta_x", 3), ("F_ref", 3), ("Phi_K", 3))
+REFLEX_SLICES = {}
+_offset = 0
+for _arm in ("left", "right"):
+    REFLEX_SLICES[_arm] = {}
+    for _name, _size in ARM_OUTPUTS:
+        REFLEX_SLICES[_arm][_name] = slice(_offset, _offset + _size)
+        _offset += _size
+REFLEX_OUTPUT_DIM = _offset
+LEFT_DELTA_X, LEFT_F_REF, LEFT_PHI_K = (REFLEX_SLICES["left"][n] for n, _ in ARM_OUTPUTS)
+RIGHT_DELTA_X, RIGHT_F_REF, RIGHT_PHI_K = (REFLEX_SLICES["right"][n] for n, _ in ARM_OUTPUTS)
 
 
 def _check_shape(name: str, x: Tensor, expected: tuple) -> None:
@@ -46,25 +55,30 @@ def _mlp(d_in: int, d_hidden: int, d_out: int) -> nn.Sequential:
 
 
 class ReflexGRU(nn.Module):
-    """Intent-conditioned GRU reflex: (z, e_t, t) -> (B, 30) per fast step, hidden state carried.
+    """Intent-conditioned GRU reflex: (z, e_t, t) -> (B, 18) per fast step, hidden state carried.
 
     latent_dim H and horizon T_slow: the backbone's z (B, T, H); feedback_dim F: e_t (B, F);
     pose_dim P: both arms' TCP pose at chunk start (B, P), used only for h_0;
     fast_steps_per_action: fast steps per chunk action (10 = 100 Hz reflex / 10 Hz actions; a
     fraction such as 2.5 for a 25 Hz reflex is allowed: the alignment interpolates z);
     max_fast_steps: rows of the step embedding (indices beyond it use the last row);
-    pose_feedback_columns: None, or 18 feedback indices (left pose 9, right pose 9) that make
-    x_reflex a residual on the measured pose (module docstring).
+    delta_x_max: the bound of each Δx component [m].
+
+    ``contract`` (a dict, set by Stage II and saved with the weights): what a diagram must match
+    to run it — rates, latency, chunk refresh, the feedback layout, the gate's parameters
+    (``networks.reflex_checkpoint``, checked by ``MakeUniReflexDiagram``).
     """
 
     def __init__(self, latent_dim: int, horizon: int, feedback_dim: int, pose_dim: int = 18,
                  hidden_dim: int = 256, fast_steps_per_action: float = 10,
                  max_fast_steps: int | None = None, slow_embed_dim: int = 128,
                  ext_embed_dim: int = 64, step_embed_dim: int = 32, decoder_dim: int = 256,
-                 pose_feedback_columns: list[int] | None = None):
+                 delta_x_max: float = 0.02):
         super().__init__()
         if not (math.isfinite(fast_steps_per_action) and fast_steps_per_action >= 1):
             raise ValueError(f"fast_steps_per_action must be finite and >= 1, got {fast_steps_per_action}")
+        if not (math.isfinite(delta_x_max) and delta_x_max > 0):
+            raise ValueError(f"delta_x_max must be finite and > 0 m, got {delta_x_max}")
         if max_fast_steps is None:
             max_fast_steps = math.ceil(horizon * fast_steps_per_action)
         dims = dict(latent_dim=latent_dim, horizon=horizon, feedback_dim=feedback_dim,
@@ -76,21 +90,13 @@ class ReflexGRU(nn.Module):
                 raise ValueError(f"{name} must be >= 1, got {v}")
         # the constructor's arguments (what a checkpoint stores)
         self.dims = {**{name: int(v) for name, v in dims.items()},
-                     "fast_steps_per_action": float(fast_steps_per_action)}
-        pose_map = torch.zeros(feedback_dim, REFLEX_OUTPUT_DIM)  # feedback -> x_reflex's base
-        if pose_feedback_columns is not None:
-            cols = [int(c) for c in pose_feedback_columns]
-            if len(cols) != 18 or not all(0 <= c < feedback_dim for c in cols):
-                raise ValueError(f"pose_feedback_columns must be 18 indices in [0, {feedback_dim}), "
-                                 f"got {pose_feedback_columns}")
-            out_cols = [*range(LEFT_X_REFLEX.start, LEFT_X_REFLEX.stop),
-                        *range(RIGHT_X_REFLEX.start, RIGHT_X_REFLEX.stop)]
-            pose_map[cols, out_cols] = 1.0
-            self.dims["pose_feedback_columns"] = cols
-        self.residual_pose = pose_feedback_columns is not None
+                     "fast_steps_per_action": float(fast_steps_per_action),
+                     "delta_x_max": float(delta_x_max)}
+        self.contract: dict = {}
         self.latent_dim, self.horizon, self.feedback_dim = int(latent_dim), int(horizon), int(feedback_dim)
         self.pose_dim, self.hidden_dim = int(pose_dim), int(hidden_dim)
         self.fast_steps_per_action, self.max_fast_steps = float(fast_steps_per_action), int(max_fast_steps)
+        self.delta_x_max = float(delta_x_max)
         u_dim = slow_embed_dim + ext_embed_dim + step_embed_dim
         # One layer each: u only ever enters linear maps (GRU W_ih, decoder layer 1), so a second
         # linear layer here would be redundant, and each layer costs ~15 µs on the 100 Hz path.
@@ -109,14 +115,17 @@ class ReflexGRU(nn.Module):
         self.register_buffer("out_mean", torch.zeros(REFLEX_OUTPUT_DIM))
         self.register_buffer("out_std", torch.ones(REFLEX_OUTPUT_DIM))
         phi = torch.zeros(REFLEX_OUTPUT_DIM, dtype=torch.bool)
-        phi[LEFT_PHI_K] = phi[RIGHT_PHI_K] = True
+        bounded = torch.zeros(REFLEX_OUTPUT_DIM, dtype=torch.bool)
+        for arm in REFLEX_SLICES.values():
+            phi[arm["Phi_K"]] = True
+            bounded[arm["delta_x"]] = True
         self.register_buffer("phi_mask", phi, persistent=False)
+        self.register_buffer("bounded_mask", bounded, persistent=False)
         self.register_buffer("slow_positions", torch.arange(float(horizon)), persistent=False)
-        self.register_buffer("pose_map", pose_map, persistent=False)
 
     def set_normalizer(self, feedback_mean, feedback_std, out_mean, out_std,
                        pose_mean=None, pose_std=None) -> None:
-        """Set statistics: feedback (F,), outputs (30,), pose (P,) (pose optional). Std > 0.
+        """Set statistics: feedback (F,), outputs (18,), pose (P,) (pose optional). Std > 0.
 
         Φ_K entries of out_mean/out_std must stay 0/1: Φ_K is a sigmoid, not unnormalised."""
         stats = {"feedback_mean": (feedback_mean, self.feedback_dim, False),
@@ -137,7 +146,7 @@ class ReflexGRU(nn.Module):
             checked[name] = v
         phi = self.phi_mask.cpu()
         if (checked["out_mean"][phi] != 0).any() or (checked["out_std"][phi] != 1).any():
-            raise ValueError("out_mean/out_std Φ_K entries (12:15, 27:30) must be 0/1: Φ_K is a sigmoid")
+            raise ValueError("out_mean/out_std Φ_K entries must be 0/1: Φ_K is a sigmoid")
         for name, v in checked.items():
             getattr(self, name).copy_(v)
 
@@ -162,12 +171,14 @@ class ReflexGRU(nn.Module):
         emb = self.emb(steps.clamp(0, self.max_fast_steps - 1))  # (B, N, E)
         return torch.cat([self.f_slow(self._align(z, steps)), self.f_ext(e), emb], dim=-1)
 
-    def _decode(self, h: Tensor, u: Tensor, feedback: Tensor) -> Tensor:
-        """h (..., hidden), u (..., U), raw feedback (..., F) -> (..., 30) in physical units,
-        Φ_K in [0, 1] (x_reflex on top of the measured pose when residual)."""
+    def _decode(self, h: Tensor, u: Tensor) -> Tensor:
+        """h (..., hidden), u (..., U) -> (..., 18) in physical units: Φ_K in [0, 1], each Δx
+        component in (−delta_x_max, delta_x_max)."""
         raw = self.decoder(torch.cat([h, u], dim=-1))
-        out = torch.where(self.phi_mask, torch.sigmoid(raw), raw * self.out_std + self.out_mean)
-        return out + feedback @ self.pose_map if self.residual_pose else out
+        value = raw * self.out_std + self.out_mean
+        bounded = self.delta_x_max * torch.tanh(value / self.delta_x_max)
+        return torch.where(self.phi_mask, torch.sigmoid(raw),
+                           torch.where(self.bounded_mask, bounded, value))
 
     def initial_hidden(self, z: Tensor, pose0: Tensor) -> Tensor:
         """z (B, T, H), pose0 (B, P) (both arms' TCP pose at chunk start) -> h_0 (B, hidden)."""
@@ -181,7 +192,7 @@ class ReflexGRU(nn.Module):
     # ---- public stepping ----------------------------------------------------------------------
     def step(self, z: Tensor, feedback: Tensor, step_index: Tensor, h_prev: Tensor) -> tuple[Tensor, Tensor]:
         """One fast step: z (B, T, H), feedback (B, F), step_index (B,) long, h_prev (B, hidden)
-        -> (out (B, 30), h (B, hidden))."""
+        -> (out (B, 18), h (B, hidden))."""
         _check_shape("z", z, (None, self.horizon, self.latent_dim))
         B = z.shape[0]
         _check_shape("feedback", feedback, (B, self.feedback_dim))
@@ -189,7 +200,7 @@ class ReflexGRU(nn.Module):
         _check_shape("h_prev", h_prev, (B, self.hidden_dim))
         u = self._inputs(z, feedback.unsqueeze(1), step_index.unsqueeze(1)).squeeze(1)  # (B, U)
         h = self.cell(u, h_prev)  # (B, hidden)
-        return self._decode(h, u, feedback), h
+        return self._decode(h, u), h
 
     # ---- the compiled step (kernels/reflex_step.py) ------------------------------------------
     def step_weights(self) -> dict[str, "np.ndarray"]:
@@ -209,7 +220,8 @@ class ReflexGRU(nn.Module):
                     W_da=f32(d1.weight[:, H + S:H + S + E].T), W_2=f32(d2.weight.T), b_2=f32(d2.bias),
                     W_3=f32(d3.weight.T), b_3=f32(d3.bias), out_mean=f32(self.out_mean),
                     out_std=f32(self.out_std), sigmoid=self.phi_mask.cpu().numpy().copy(),
-                    residual=f32(self.pose_map))
+                    bounded=self.bounded_mask.cpu().numpy().copy(),
+                    bound=np.float32(self.delta_x_max))
 
     def chunk_tables(self, z: Tensor) -> tuple["np.ndarray", "np.ndarray"]:
         """z (1, T, H) -> (G (N, 3H), D (N, decoder_dim)) float32 numpy, N = max_fast_steps: for
@@ -229,7 +241,7 @@ class ReflexGRU(nn.Module):
 
     def forward_sequence(self, z: Tensor, pose0: Tensor, feedback: Tensor) -> Tensor:
         """Teacher-forced roll-out over N fast steps from a fresh chunk (steps 0..N-1):
-        z (B, T, H), pose0 (B, P), feedback (B, N, F) -> (B, N, 30). Equals repeated ``step``."""
+        z (B, T, H), pose0 (B, P), feedback (B, N, F) -> (B, N, 18). Equals repeated ``step``."""
         _check_shape("z", z, (None, self.horizon, self.latent_dim))
         B = z.shape[0]
         _check_shape("feedback", feedback, (B, None, self.feedback_dim))
@@ -241,6 +253,6 @@ class ReflexGRU(nn.Module):
         for n in range(N):  # the hidden state is carried, never re-run over a window
             h = self.cell(u[:, n], h)
             hs.append(h)
-        return self._decode(torch.stack(hs, dim=1), u, feedback)  # (B, N, 30)
+        return self._decode(torch.stack(hs, dim=1), u)  # (B, N, 18)
 
     forward = forward_sequence

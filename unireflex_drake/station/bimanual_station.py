@@ -233,11 +233,11 @@ class BimanualStation(Diagram):
         applied = None  # the output port of spatial forces applied to the plant, if any
         if layout.force_element is not None:  # task physics, e.g. the note's adhesive
             element = builder.AddNamedSystem("task_physics", layout.force_element(plant, objects))
-            builder.Connect(plant.get_body_poses_output_port(), element.GetInputPort("body_poses"))
-            builder.Connect(plant.get_body_spatial_velocities_output_port(),
-                            element.GetInputPort("body_spatial_velocities"))
+            for port, instance in zip(("A_state", "B_state"), element.model_instances):
+                builder.Connect(plant.get_state_output_port(instance), element.GetInputPort(port))
+            builder.Connect(element.GetOutputPort("generalized_forces"),
+                            plant.get_applied_generalized_force_input_port())
             builder.ExportOutput(element.GetOutputPort("state"), "task_state")
-            applied = element.GetOutputPort("spatial_forces")
         if disturbance is not None and disturbance[0].enabled:
             applied = self._add_disturbance(builder, layout, *disturbance, contact_forces, applied)
         if applied is not None:
@@ -332,6 +332,14 @@ class BimanualStation(Diagram):
 
     def is_grasped(self, context, arm: str, object_name: str) -> bool:
         return self._grasps[(arm, object_name)][0].is_locked(self.plant, self._plant_context(context))
+
+    def held_object_mass(self, arm: str) -> float:
+        """The mass [kg] of the object `arm` grasps in this layout (0 if it grasps none): what
+        its gate takes out of the wrist force while the grasp is closed."""
+        names = [g.object_name for g in self.layout.grasps if g.arm == arm]
+        if len(names) > 1:
+            raise ValueError(f"the {arm} arm has several grasps {names}; one held mass per arm")
+        return self.plant.GetBodyByName(names[0]).default_mass() if names else 0.0
 
     def load_setting(self, arm: str) -> tuple[float, np.ndarray] | None:
         """(mass [kg], centre of mass in the TCP frame [m]) of what `arm` holds from the start,

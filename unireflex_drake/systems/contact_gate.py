@@ -149,6 +149,7 @@ class ContactGate(LeafSystem):
         - gate
         - in_contact
         - filtered_force
+        - contact_force
         - held_off (arming only)
 
     - ``wrench`` (6): wrist wrench in the world frame, Drake spatial-force order [τ(3); f(3)], tool
@@ -161,6 +162,9 @@ class ContactGate(LeafSystem):
       state output port (no Python call to read it).
     - ``in_contact`` (1): debounced contact flag, 0.0 or 1.0.
     - ``filtered_force`` (1): the low-pass filtered detection signal y [N].
+    - ``contact_force`` (3): the force the environment exerts on the hand, world frame [N], the
+      held load taken out, through the same low-pass as y (a state output port) — what the
+      VIC bounds the Phase II force by (``VicParams.reflex_force_margin``).
     - ``held_off`` (1, with ``arming=True``): 1.0 if the last update was inhibited (the
       ``inhibit`` input or arming), else 0.0.
 
@@ -172,6 +176,11 @@ class ContactGate(LeafSystem):
     parameters a step in force above ``force_on`` is declared contact ``debounce_on`` (+ the
     filter's crossing time) later, and g reaches 1 a further ``ramp_time − period`` after that
     (s already moves in the update that declares contact).
+
+    Load setting (``held_weight``, with arming): while ``held``, the weight of what the hand holds
+    (world frame [N], m·g of the object it grasps) is taken out of the force first, as a
+    robot's load setting does — without it the gate read a held 1 kg support as 10.8 N of
+    contact and sat open for whole episodes with no contact at all.
 
     Arming (``arming=True``, as the diagram builds it): the update at t also counts as inhibited
     while t < ``params.arm_after`` (start-up) or within ``params.grasp_settle`` of a change of
@@ -193,7 +202,7 @@ class ContactGate(LeafSystem):
     """
 
     def __init__(self, params: ContactGateParams | None = None, *, name: str = "contact_gate",
-                 arming: bool = False):
+                 arming: bool = False, held_weight=(0.0, 0.0, 0.0)):
         super().__init__()
         self._params = params if params is not None else ContactGateParams()
         if not isinstance(self._params, ContactGateParams):
@@ -208,6 +217,11 @@ class ContactGate(LeafSystem):
                                     p.debounce_off, self._alpha, self._ramp_step, p.arm_after,
                                     p.grasp_settle])  # _gate_step's, in its order
         self._arming = bool(arming)
+        self._held_weight = tuple(float(w) for w in held_weight)
+        if len(self._held_weight) != 3 or not all(map(math.isfinite, self._held_weight)):
+            raise ValueError(f"held_weight must be 3 finite numbers [N], got {held_weight!r}")
+        if any(self._held_weight) and not self._arming:
+            raise ValueError("held_weight needs arming=True (the held status comes with it)")
         self.set_name(name)
 
         self._wrench = self.DeclareVectorInputPort("wrench", WRENCH_SIZE)
@@ -220,9 +234,11 @@ class ContactGate(LeafSystem):
             initial[LAST_HELD], initial[HELD_CHANGED_AT] = -1.0, -math.inf
         self._state_index = self.DeclareDiscreteState(initial)
         self._gate_index = self.DeclareDiscreteState(1)  # g = smoothstep(s)
+        self._force_index = self.DeclareDiscreteState(3)  # low-passed contact force [N]
         self.DeclarePeriodicDiscreteUpdateEvent(p.period, 0.0, self._update)
         state_ticket = {self.discrete_state_ticket(self._state_index)}
         self.DeclareStateOutputPort("gate", self._gate_index)
+        self.DeclareStateOutputPort("contact_force", self._force_index)
         self.DeclareVectorOutputPort("in_contact", 1, self._calc_in_contact,
                                      prerequisites_of_calc=state_ticket)
         self.DeclareVectorOutputPort("filtered_force", 1, self._calc_filtered_force,
@@ -248,8 +264,16 @@ class ContactGate(LeafSystem):
         finite = (math.isfinite(w[0]) and math.isfinite(w[1]) and math.isfinite(w[2])
                   and math.isfinite(fx) and math.isfinite(fy) and math.isfinite(fz))
         if finite:
+            if held > 0.5:  # the load setting: what the hand holds weighs on the sensor
+                hx, hy, hz = self._held_weight
+                fx, fy, fz = fx - hx, fy - hy, fz - hz
             wx, wy, wz = self._weights
             r = math.hypot(wx * fx, wy * fy, wz * fz)
+            force = discrete_state.get_mutable_vector(self._force_index).get_mutable_value()
+            a = self._alpha
+            force[0] += a * (fx - force[0])
+            force[1] += a * (fy - force[1])
+            force[2] += a * (fz - force[2])
         else:
             self._on_nonfinite_wrench(context, wrench)  # raises unless "hold"
             r = math.nan
@@ -323,3 +347,27 @@ def _gate_step(constants, x, r, finite, inhibit, held, t, arming, out):
         s = s + math.copysign(ramp_step, delta)
     out[0], out[1], out[2], out[3], out[4], out[5] = y, c, timer, s, bad, first_bad
     return smoothstep(s)
+
+
+def gate_trajectory(params: ContactGateParams, wrench: np.ndarray, held: np.ndarray,
+                    held_weight=(0.0, 0.0, 0.0), t0: float = 0.0) -> np.ndarray:
+    """(N,) g of an armed gate run offline over a logged `wrench` (N, 6) and grasp status
+    `held` (N,) sampled every ``params.period`` from `t0` — what the gate would have said
+    during a recorded demonstration (Stage II's ``{arm}.gate`` feedback), by the same update."""
+    gate = ContactGate(params, arming=True, held_weight=held_weight)
+    x = gate.CreateDefaultContext().get_discrete_state(0).get_value().copy()
+    out, g = np.empty(len(wrench)), 0.0
+    wx, wy, wz = gate._weights
+    hx, hy, hz = gate._held_weight
+    for k, (w, h) in enumerate(zip(np.asarray(wrench, float), np.asarray(held, float))):
+        fx, fy, fz = w[3:].tolist()
+        finite = math.isfinite(fx) and math.isfinite(fy) and math.isfinite(fz)
+        if finite and h > 0.5:
+            fx, fy, fz = fx - hx, fy - hy, fz - hz
+        r = math.hypot(wx * fx, wy * fy, wz * fz) if finite else math.nan
+        nxt = np.empty_like(x)
+        value = _gate_step(gate._constants, x, r, finite, False, float(h), t0 + k * params.period,
+                           True, nxt)
+        g = value if value >= 0.0 else g
+        out[k], x = g, nxt
+    return out

@@ -25,16 +25,18 @@ class GruReflex(LeafSystem):
         - feedback
         - pose
         output_ports:
-        - left.x_reflex
+        - left.delta_x
         - left.F_ref
         - left.Phi_K
-        - right.x_reflex
+        - right.delta_x
         - right.F_ref
         - right.Phi_K
         - hidden_state
 
-    Sizes: z (T_slow·H, row-major from (T_slow, H)), chunk_count (1), feedback (F), pose (P = 18,
-    both arms' TCP pose), x_reflex (9), F_ref (3), Phi_K (3), hidden_state (hidden_dim).
+    Sizes: z (T_slow·H, row-major from (T_slow, H)), chunk_count (1), feedback (F: the layout
+    ``networks.reflex_feedback.FEEDBACK``), pose (P = 18, both arms' TCP pose), delta_x (3: the
+    Phase II target's offset from the chunk's pose target, world frame), F_ref (3), Phi_K (3),
+    hidden_state (hidden_dim).
 
     Each update at t = k·period reads the inputs at t. When chunk_count differs from the value
     seen last time, h_prev = initial_hidden(z, pose) and the fast step counter restarts at 0
@@ -45,7 +47,7 @@ class GruReflex(LeafSystem):
     so under Drake's semantics a consumer's event at the same tick sees the previous step's
     output (one period of delay), and a chunk activated at t_a is picked up at the first tick
     strictly after t_a. Before the first update (t = 0, before the tick at t = 0 is processed)
-    every output is zero: x_reflex is not a valid pose then, F_ref = 0 and Phi_K = 0.
+    every output is zero: Δx = 0, F_ref = 0 and Phi_K = 0.
     """
 
     def __init__(self, network: ReflexGRU, period: float = 0.01):
@@ -88,6 +90,17 @@ class GruReflex(LeafSystem):
             ValueProducer(allocate=lambda: AbstractValue.Make(None), calc=self._calc_tables),
             {self._ports["z"].ticket()})
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._on_step)
+
+    def SetOutputs(self, context: Context, outputs: np.ndarray) -> None:
+        """Sets the held outputs (REFLEX_OUTPUT_DIM,) in `context`, in the network's output
+        layout (``networks.reflex_gru.REFLEX_SLICES``) — as if the last step had emitted them
+        (e.g. to check the wiring downstream of the reflex)."""
+        outputs = np.asarray(outputs, float)
+        if outputs.shape != (REFLEX_OUTPUT_DIM,) or not np.isfinite(outputs).all():
+            raise ValueError(f"outputs must be {REFLEX_OUTPUT_DIM} finite values, got shape "
+                             f"{outputs.shape}")
+        for group, sl in self._outputs:
+            context.get_mutable_discrete_state(group).SetFromVector(outputs[sl])
 
     def _input(self, context: Context, name: str) -> np.ndarray:
         v = self._ports[name].Eval(context)

@@ -36,6 +36,9 @@ class VicParams:
     damping_ratio: float = 1.0
     # ‖F_ref‖ is clamped to this [N].
     force_limit: float = 40.0
+    # g·F_ref may lead the reaction it presses against (the ``contact_force`` input) by at most
+    # this per world axis [N] (``kernels.impedance_law.contact_bounded_force``); inf: unbounded.
+    reflex_force_margin: float = 2.0
     # Joint torques are clamped to ± this fraction of the Panda's torque limits.
     torque_limit_scale: float = 1.0
     # Null-space posture stiffness [N m/rad] and damping [N m s/rad].
@@ -54,6 +57,7 @@ class VicParams:
              "[lower, upper] with 0 <= lower <= upper"),
             (self.damping_ratio >= 0, "damping_ratio", ">= 0"),
             (self.force_limit >= 0, "force_limit", ">= 0 N"),
+            (self.reflex_force_margin >= 0, "reflex_force_margin", ">= 0 N (inf: unbounded)"),
             (0 < self.torque_limit_scale <= 1, "torque_limit_scale", "in (0, 1]"),
             (self.nullspace_stiffness >= 0 and self.nullspace_damping >= 0, "nullspace gains",
              ">= 0"),
@@ -77,6 +81,7 @@ class ImpedanceLaw(LeafSystem):
         - F_ref
         - Phi_K
         - gate
+        - contact_force
         - wrench (supervised)
         output_ports:
         - command
@@ -114,8 +119,11 @@ class ImpedanceLaw(LeafSystem):
         self._F_ref = self.DeclareVectorInputPort("F_ref", 3)
         self._Phi_K = self.DeclareVectorInputPort("Phi_K", 3)
         self._gate = self.DeclareVectorInputPort("gate", 1)
+        self._contact_force = self.DeclareVectorInputPort("contact_force", 3)
+        self._bounded = math.isfinite(params.reflex_force_margin)
         inputs = {port.ticket() for port in (self._state, self._pose_target, self._x_reflex,
-                                             self._F_ref, self._Phi_K, self._gate)}
+                                             self._F_ref, self._Phi_K, self._gate,
+                                             self._contact_force)}
         if not self._supervised:
             self._unsupervised = np.zeros(SUPERVISOR.size)
             self._command = self.DeclareVectorOutputPort("command", COMMAND.size,
@@ -171,7 +179,7 @@ class ImpedanceLaw(LeafSystem):
                       tank_min_energy=self._tank.min_energy if self._tank is not None else 0.0,
                       reflex_force_bound=s.cartesian_force if s is not None else math.inf,
                       rate_step=s.torque_rate * period if s is not None else math.inf,
-                      period=period or 0.0)
+                      period=period or 0.0, force_margin=p.reflex_force_margin)
         for name, value in values.items():
             law[LAW.at(name)] = value
         law[LAW.q_nominal] = q_nominal
@@ -206,6 +214,7 @@ class ImpedanceLaw(LeafSystem):
         return np.concatenate([self._law[LAW.k_rotational], np.clip(k, lower, upper)])
 
     _NO_REFLEX = (np.zeros(POSE_DIM), np.zeros(3), np.zeros(3))
+    _NO_FORCE = np.zeros(3)
 
     def _calc_command(self, context, output):
         x = self._state.Eval(context)
@@ -214,13 +223,22 @@ class ImpedanceLaw(LeafSystem):
         # The Phase I law reads none of the reflex outputs, so they are not evaluated then.
         x_reflex, F_ref, Phi_K = ((self._x_reflex.Eval(context), self._F_ref.Eval(context),
                                    self._Phi_K.Eval(context)) if g > 0.0 else self._NO_REFLEX)
+        contact = self._NO_FORCE
+        if g > 0.0 and self._bounded:
+            if not self._contact_force.HasValue(context):
+                raise RuntimeError(
+                    f"{self._label}: input port 'contact_force' is not connected; with "
+                    f"vic.reflex_force_margin = {self._params.reflex_force_margin} N the Phase II "
+                    f"force is bounded by it (wire the gate's contact_force, or set the margin "
+                    f"to inf)")
+            contact = self._contact_force.Eval(context)
         if self._supervised:
             s = context.get_discrete_state(self._s).get_value()
             tripped = context.get_discrete_state(self._tripped).GetAtIndex(0) > 0.5
         else:
             s, tripped = self._unsupervised, False
         status = impedance_law.command(self._chain, self._law, x, target, g, x_reflex, F_ref,
-                                       Phi_K, s, tripped, output.get_mutable_value())
+                                       Phi_K, contact, s, tripped, output.get_mutable_value())
         if status != impedance_law.OK:
             self._raise(context, status, x, target)
 
@@ -251,7 +269,10 @@ class VariableImpedanceController(Diagram):
     ``k_min + (k_max − k_min)·Φ_K`` by g, then is clamped to ``k_bounds``; the rotational
     stiffness is ``k_rotational``. D = 2ζ√(KΛ) with Λ = (J M⁻¹ Jᵀ)⁻¹ (see ``critical_damping``);
     ẋ̃ = −J v (targets are held, not moving). F_ref (3, world frame, force on the environment)
-    is clamped to ``force_limit``. τ_null pulls to ``q_nominal`` in the dynamically consistent
+    is clamped to ``force_limit``, then bounded by the ``contact_force`` input (3, world frame:
+    what the environment exerts on the hand, the held load taken out — the gate's
+    ``contact_force``): it may lead that reaction by ``reflex_force_margin`` per axis, never
+    push into free space (``kernels.impedance_law.contact_bounded_force``). τ_null pulls to ``q_nominal`` in the dynamically consistent
     null space; torques are clamped to the Panda's limits. The law is the compiled
     ``kernels.impedance_law.command``, on the arm's kinematics and dynamics read once from
     `control_plant` (``kernels.serial_chain``): no call into a plant Context at run time.
@@ -288,6 +309,7 @@ class VariableImpedanceController(Diagram):
         - F_ref
         - Phi_K
         - gate
+        - contact_force
         - wrench (supervised)
         output_ports:
         - torque

@@ -13,12 +13,9 @@ intact bond force ever exceeds `tear_force` the note is torn (flag latched).
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.common.value import AbstractValue
-from pydrake.math import RigidTransform
-from pydrake.multibody.math import SpatialForce, SpatialVelocity
-from pydrake.multibody.plant import ExternallyAppliedSpatialForce
 from pydrake.systems.framework import LeafSystem
 
+from ..kernels.bonds import body_wrenches, bond_forces, damage_step
 
 
 @dataclass
@@ -43,79 +40,91 @@ class AdhesionParams:
 
 
 class Adhesion(LeafSystem):
-    """Bonds between body A and body B (see the module docstring).
+    """Bonds between free bodies A and B of a plant (see the module docstring).
 
     .. pydrake_system::
 
         name: Adhesion
         input_ports:
-        - body_poses
-        - body_spatial_velocities
+        - A_state
+        - B_state
         output_ports:
-        - spatial_forces
+        - generalized_forces
         - state
 
-    ``spatial_forces``: ExternallyAppliedSpatialForce list for the plant; ``state`` (3,):
-    [fraction of bonds broken, torn flag, total intact bond force [N]]. Discrete state: the
-    damage of each bond (≥ 1 = broken) and the torn flag.
+    ``A_state``, ``B_state`` (13 each): the bodies' free-joint states (the state ports of their
+    model instances, ``model_instances``: quaternion, position, angular and translational
+    velocity; ``kernels/bonds.py``).
+    ``generalized_forces`` (the plant's nv): the bonds' pull on both bodies, for the plant's
+    ``applied_generalized_force`` input (a vector: no list of spatial forces built per step);
+    ``state`` (3,): [fraction of bonds broken, torn flag, total intact bond force [N]].
+    Discrete state: the damage of each bond (≥ 1 = broken) and the torn flag.
     """
 
-    def __init__(self, body_A, body_B, points_A, anchors_B, params: AdhesionParams,
+    def __init__(self, plant, body_A, body_B, points_A, anchors_B, params: AdhesionParams,
                  name: str = "adhesion"):
         super().__init__()
         self.set_name(name)
         params.__post_init__()
         self._p = params
-        self._A, self._B = body_A.index(), body_B.index()
-        self._points = np.asarray(points_A, float).reshape(-1, 3)
-        self._anchors = np.asarray(anchors_B, float).reshape(-1, 3)
+        for body in (body_A, body_B):
+            instance = body.model_instance()
+            if not body.is_floating_base_body() or (plant.num_positions(instance), plant.num_velocities(
+                    instance)) != (7, 6):
+                raise ValueError(f"adhesion: body {body.name()!r} must be the one free body of "
+                                 f"its model instance")
+        # Whose state ports feed A_state and B_state (constants of the construction).
+        self.model_instances = (body_A.model_instance(), body_B.model_instance())
+        self._velocity_starts = (body_A.floating_velocities_start_in_v(),
+                                 body_B.floating_velocities_start_in_v())
+        self._points = np.ascontiguousarray(np.asarray(points_A, float).reshape(-1, 3))
+        self._anchors = np.ascontiguousarray(np.asarray(anchors_B, float).reshape(-1, 3))
+        if self._points.shape != self._anchors.shape:
+            raise ValueError(f"adhesion: {len(self._points)} points on A but {len(self._anchors)} "
+                             f"anchors on B")
         m = len(self._points)
-        self._poses = self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
-        self._velocities = self.DeclareAbstractInputPort(
-            "body_spatial_velocities", AbstractValue.Make([SpatialVelocity()]))
+        self._A_state = self.DeclareVectorInputPort("A_state", 13)
+        self._B_state = self.DeclareVectorInputPort("B_state", 13)
         self._damage = self.DeclareDiscreteState(m)
         self._torn = self.DeclareDiscreteState(1)
         self.DeclarePeriodicDiscreteUpdateEvent(params.period, 0.0, self._update)
-        self.DeclareAbstractOutputPort(
-            "spatial_forces", lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]),
-            self._calc_forces)
+        self.DeclareVectorOutputPort("generalized_forces", plant.num_velocities(),
+                                     self._calc_generalized_forces)
         self.DeclareVectorOutputPort("state", 3, self._calc_state)
 
     def bond_forces(self, context) -> tuple[np.ndarray, np.ndarray]:
         """(M, 3) force of each bond on A (world; zero when broken) and (M, 3) p_i − p_Ao."""
-        poses, velocities = self._poses.Eval(context), self._velocities.Eval(context)
-        X_A, X_B = poses[self._A], poses[self._B]
-        V_A, V_B = velocities[self._A], velocities[self._B]
-        R_A, R_B = X_A.rotation().matrix(), X_B.rotation().matrix()
-        r_A = self._points @ R_A.T  # (M, 3) from A's origin, world
-        r_B = self._anchors @ R_B.T
-        d = (X_A.translation() + r_A) - (X_B.translation() + r_B)
-        v = (V_A.translational() + np.cross(V_A.rotational(), r_A)) \
-            - (V_B.translational() + np.cross(V_B.rotational(), r_B))
-        f = -self._p.stiffness * d - self._p.damping * v
-        intact = context.get_discrete_state(self._damage).value() < 1.0
-        return f * intact[:, None], r_A
+        m = len(self._points)
+        f, r_A = np.empty((m, 3)), np.empty((m, 3))
+        bond_forces(self._points, self._anchors, self._A_state.Eval(context),
+                    self._B_state.Eval(context), self._p.stiffness, self._p.damping,
+                    context.get_discrete_state(self._damage).get_value(), f, r_A)
+        return f, r_A
 
-    def _calc_forces(self, context, output):
+    def body_wrenches(self, context) -> np.ndarray:
+        """(2, 6): the bonds' spatial force [τ; f] on A and on B about each one's origin, world."""
         f, r_A = self.bond_forces(context)
-        poses = self._poses.Eval(context)
-        r_B = r_A + (poses[self._A].translation() - poses[self._B].translation())  # from B's origin
-        on_A, on_B = ExternallyAppliedSpatialForce(), ExternallyAppliedSpatialForce()
-        on_A.body_index, on_A.p_BoBq_B = self._A, np.zeros(3)  # about each body's origin
-        on_A.F_Bq_W = SpatialForce(np.cross(r_A, f).sum(axis=0), f.sum(axis=0))
-        on_B.body_index, on_B.p_BoBq_B = self._B, np.zeros(3)
-        on_B.F_Bq_W = SpatialForce(-np.cross(r_B, f).sum(axis=0), -f.sum(axis=0))
-        output.set_value([on_A, on_B])
+        out = np.empty((2, 6))
+        body_wrenches(f, r_A, self._A_state.Eval(context)[4:7], self._B_state.Eval(context)[4:7],
+                      out)
+        return out
+
+    def _calc_generalized_forces(self, context, output):
+        wrenches = self.body_wrenches(context)
+        value = output.get_mutable_value()
+        value[:] = 0.0
+        for start, wrench in zip(self._velocity_starts, wrenches):
+            value[start:start + 6] += wrench
 
     def _update(self, context, discrete_state):
         f, _ = self.bond_forces(context)
-        magnitude = np.linalg.norm(f, axis=1)
         p = self._p
-        damage = context.get_discrete_state(self._damage).value() + p.period * np.maximum(
-            magnitude - p.yield_force, 0.0) / (p.yield_force * p.yield_time)
-        discrete_state.set_value(self._damage, damage)
-        torn = context.get_discrete_state(self._torn).value()[0]
-        discrete_state.set_value(self._torn, [max(torn, float(magnitude.sum() > p.tear_force))])
+        total = damage_step(f, context.get_discrete_state(self._damage).get_value(), p.period,
+                            p.yield_force, p.yield_time,
+                            discrete_state.get_mutable_vector(self._damage).get_mutable_value())
+        torn = context.get_discrete_state(self._torn).get_value()[0]
+        discrete_state.get_mutable_vector(self._torn).SetAtIndex(
+            0, max(torn, float(total > p.tear_force)))
 
     def _calc_state(self, context, output):
         f, _ = self.bond_forces(context)

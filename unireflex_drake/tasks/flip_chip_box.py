@@ -37,6 +37,11 @@ TOOL_FORWARD = (RotationMatrix.MakeYRotation(np.pi / 2)
 class FlipChipBoxConfig:
     """Randomisation ranges, objects, the demonstrator's script and the success tests."""
 
+    # The task's target force [N] along its contact axis (the pushing fingertip on the box):
+    # the mean force the 80 demonstrations exert while the contact is engaged
+    # (evaluation.task_force_error's F*).
+    target_force: float = 7.2
+
     # Stop frame S on the table: nominal (x, y), its uniform jitter [m], and yaw jitter [deg].
     stop_xy: list[float] = field(default_factory=lambda: [0.56, -0.05])
     stop_xy_jitter: list[float] = field(default_factory=lambda: [0.02, 0.03])

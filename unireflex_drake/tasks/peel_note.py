@@ -29,6 +29,11 @@ SUPPORT, NOTE = "support", "note"
 class PeelNoteConfig:
     """Randomisation ranges, objects, adhesive and success tests of Peel Note."""
 
+    # The task's target force [N] along its contact axis (the peeling arm's pull on the note while its bonds hold):
+    # the mean force the 80 demonstrations exert while the contact is engaged
+    # (evaluation.task_force_error's F*).
+    target_force: float = 2.3
+
     # Support incline about the world x axis, uniform in [min, max] [deg].
     incline_deg: list[float] = field(default_factory=lambda: [0.0, 15.0])
     # Centre of the support's top face: nominal and half-width of its uniform jitter [m].
@@ -146,7 +151,7 @@ def make_peel_note_layout(cfg: PeelNoteConfig, rng: np.random.Generator) -> Task
     anchors = np.array([X_SN @ p for p in bonds])
 
     def adhesive(plant, bodies):
-        return Adhesion(bodies[NOTE], bodies[SUPPORT], bonds, anchors, cfg.adhesive)
+        return Adhesion(plant, bodies[NOTE], bodies[SUPPORT], bonds, anchors, cfg.adhesive)
 
     lx = cfg.note_size[0]
     return TaskLayout(

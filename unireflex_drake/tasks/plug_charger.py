@@ -34,6 +34,11 @@ class PlugChargerConfig:
     """Randomisation ranges, object parameters, success tests and the demonstrator's script
     of Plug Charger."""
 
+    # The task's target force [N] along its contact axis (the inserting arm's push along the socket):
+    # the mean force the 80 demonstrations exert while the contact is engaged
+    # (evaluation.task_force_error's F*).
+    target_force: float = 5.1
+
     # Socket mouth centre (origin of S): nominal [m] and half-width of its uniform jitter [m].
     socket_center: list[float] = field(default_factory=lambda: [0.55, 0.0, 0.18])
     socket_center_jitter: list[float] = field(default_factory=lambda: [0.03, 0.03, 0.02])

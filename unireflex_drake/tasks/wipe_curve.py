@@ -27,6 +27,11 @@ BOARD, WIPER = "board", "wiper"
 class WipeCurveConfig:
     """Randomisation ranges and object parameters of Wipe (Curve)."""
 
+    # The task's target force [N] along its contact axis (the wiping arm's push on the board):
+    # the mean force the 80 demonstrations exert while the contact is engaged
+    # (evaluation.task_force_error's F*).
+    target_force: float = 12.6
+
     # Arc radius R of the board's top surface, uniform in [min, max] [m] (curvature 1/R).
     radius: list[float] = field(default_factory=lambda: [0.25, 0.6])
     # Apex of the top surface: nominal and half-width of its uniform jitter [m].

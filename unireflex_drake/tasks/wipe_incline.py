@@ -25,6 +25,11 @@ BOARD = "board"
 class WipeInclineConfig:
     """Randomisation ranges and object parameters of Wipe (Incline)."""
 
+    # The task's target force [N] along its contact axis (the wiping arm's push on the board):
+    # the mean force the 80 demonstrations exert while the contact is engaged
+    # (evaluation.task_force_error's F*).
+    target_force: float = 10.5
+
     # Board incline θ about the world x axis is uniform in [min, max] [deg].
     incline_deg: list[float] = field(default_factory=lambda: [0.0, 25.0])
     # Centre of the board's top face: nominal and half-width of its uniform jitter [m].

@@ -173,7 +173,8 @@ def run_task_demonstration(scenario, progress: bool = True) -> Demonstration:
             simulator.AdvanceTo(t_change)
             station.set_grasp(context, g.arm, g.object_name, g.active)
         simulator.AdvanceTo(t_next)
-        bar.update(t_next - t)
+        bar.n = min(round(t_next, 6), bar.total)  # set, not summed: 0.1 s steps overshoot it
+        bar.refresh()
         t = t_next
     bar.close()
     return _assemble(scenario, station, script, masters, q_master, logs, context, changes,

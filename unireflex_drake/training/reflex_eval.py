@@ -1,13 +1,15 @@
 """How well a trained reflex reproduces the labels on held-out demonstrations, and the plot of it.
 
-Metrics (``reflex_metrics``), teacher-forced over each window from its chunk start, on the Phase II
-samples only (where the gate hands the VIC to the reflex), per task and over all:
+Metrics (``reflex_metrics``), teacher-forced over each window from its chunk start — a diagnostic,
+not the result (a reflex is judged in the loop) — on each arm's contact samples (its gate g ≥ ½:
+where the gate hands the VIC to the reflex), per task and over all:
 
-- ``F_rel_L1`` = Σ‖F̂_ref − F_intent‖₁ / Σ‖F_intent‖₁ over both arms (paper Eq. 8's form);
+- ``F_rel_L1`` = Σ‖F̂_ref − F_ref label‖₁ / Σ‖F_ref label‖₁ over both arms (paper Eq. 8's form);
 - ``phi_cos``: mean cosine between Φ_K and the label's diag(K_label) (stage2_data.phi_label),
-  over the arm-samples that push (‖F_intent‖ ≥ ``min_force``; where the arm exerts no force
+  over the arm-samples that push (‖F_ref label‖ ≥ ``min_force``; where the arm exerts no force
   the label's direction is that of a sub-millimetre tracking lag);
-- ``pose_mm``: mean position error of x_reflex [mm].
+- ``delta_mm``: mean error of Δx [mm];
+- ``free_F_ref_N``: mean ‖F̂_ref‖ where the gate is off (g = 0; its label is 0 there).
 
 ``plot_reflex_predictions`` draws one demonstration as deployed: each chunk's reflex outputs for
 the C fast steps it is active before the next chunk replaces it. ``held_out(reflex_checkpoint)``
@@ -28,13 +30,13 @@ import torch
 
 from unireflex_drake.dataset.loader import ARMS
 from unireflex_drake.networks.reflex_gru import REFLEX_SLICES, ReflexGRU
-from unireflex_drake.training.stage2 import CONTACT_PHASE, batch_tensors, teacher_forced
+from unireflex_drake.training.stage2 import batch_tensors, teacher_forced
 from unireflex_drake.training.stage2_data import TEST, ReflexWindows
 
 
 def predict(reflex: ReflexGRU, windows: ReflexWindows, z: np.ndarray, ids: Sequence[int],
             batch_size: int = 128) -> np.ndarray:
-    """(len(ids), N, 30) teacher-forced reflex outputs of windows `ids`."""
+    """(len(ids), N, 18) teacher-forced reflex outputs of windows `ids`."""
     ids = np.asarray(ids, dtype=np.int64)
     out = np.empty((len(ids), windows.steps, windows.target.shape[-1]), dtype=np.float32)
     reflex.eval()
@@ -44,44 +46,50 @@ def predict(reflex: ReflexGRU, windows: ReflexWindows, z: np.ndarray, ids: Seque
     return out
 
 
-def _scores(pred: np.ndarray, target: np.ndarray, valid: np.ndarray, min_force: float) -> dict[str, Any]:
-    """Metrics over the samples `valid` (W, N) of `pred`/`target` (W, N, 30)."""
-    F_err = F_ref = pose_err = 0.0
+def _scores(pred: np.ndarray, target: np.ndarray, gate: np.ndarray, valid: np.ndarray,
+            min_force: float) -> dict[str, Any]:
+    """Metrics (module docstring) of `pred`/`target` (W, N, 18), each arm's gate (W, N, 2),
+    over the samples `valid` (W, N)."""
+    F_err = F_ref = delta_err = free_F = 0.0
+    contact_samples = free_samples = 0
     cosines = []
-    for arm in ARMS:
+    for a, arm in enumerate(ARMS):
         sl = REFLEX_SLICES[arm]
-        p, t = pred[valid], target[valid]  # (S, 30)
+        contact, free = valid & (gate[..., a] >= 0.5), valid & (gate[..., a] == 0.0)
+        p, t = pred[contact], target[contact]  # (S, 18)
         F_err += np.abs(p[:, sl["F_ref"]] - t[:, sl["F_ref"]]).sum()
         F_ref += np.abs(t[:, sl["F_ref"]]).sum()
-        pose_err += np.linalg.norm(p[:, sl["x_reflex"]][:, :3] - t[:, sl["x_reflex"]][:, :3], axis=1).sum()
+        delta_err += np.linalg.norm(p[:, sl["delta_x"]] - t[:, sl["delta_x"]], axis=1).sum()
+        free_F += np.linalg.norm(pred[free][:, sl["F_ref"]], axis=1).sum()
+        contact_samples, free_samples = contact_samples + len(p), free_samples + int(free.sum())
         pushing = np.linalg.norm(t[:, sl["F_ref"]], axis=1) >= min_force
-        a, b = p[pushing][:, sl["Phi_K"]], t[pushing][:, sl["Phi_K"]]
-        cosines.append((a * b).sum(1) / np.maximum(np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-12))
+        x, y = p[pushing][:, sl["Phi_K"]], t[pushing][:, sl["Phi_K"]]
+        cosines.append((x * y).sum(1) / np.maximum(np.linalg.norm(x, axis=1) * np.linalg.norm(y, axis=1), 1e-12))
     cos = np.concatenate(cosines)
-    samples = int(valid.sum())
     return {"F_rel_L1": float(F_err / F_ref) if F_ref > 0 else float("nan"),
             "phi_cos": float(cos.mean()) if len(cos) else float("nan"),
-            "pose_mm": 1e3 * float(pose_err / max(1, samples * len(ARMS))),
-            "phase2_samples": samples, "pushing_arm_samples": int(len(cos))}
+            "delta_mm": 1e3 * float(delta_err / max(1, contact_samples)),
+            "free_F_ref_N": float(free_F / max(1, free_samples)),
+            "contact_arm_samples": contact_samples, "pushing_arm_samples": int(len(cos))}
 
 
 def reflex_metrics(reflex: ReflexGRU, windows: ReflexWindows, z: np.ndarray, ids: Sequence[int],
                    min_force: float = 1.0) -> dict[str, Any]:
     """{"all": scores, "per_task": {task: scores}, "episodes": n} over windows `ids` (module
-    docstring), Phase II samples only."""
+    docstring)."""
     ids = np.asarray(ids, dtype=np.int64)
-    pred, target = predict(reflex, windows, z, ids), windows.target[ids]
-    valid = (windows.phase[ids] == CONTACT_PHASE) & windows.mask[ids]
+    pred, target, gate = predict(reflex, windows, z, ids), windows.target[ids], windows.gate[ids]
+    valid = windows.mask[ids]
     tasks = np.array([str(e).split("/")[0] for e in windows.episode[ids]])
-    return {"all": _scores(pred, target, valid, min_force),
-            "per_task": {t: _scores(pred[tasks == t], target[tasks == t], valid[tasks == t], min_force)
-                         for t in sorted(set(tasks))},
+    return {"all": _scores(pred, target, gate, valid, min_force),
+            "per_task": {t: _scores(pred[tasks == t], target[tasks == t], gate[tasks == t],
+                                    valid[tasks == t], min_force) for t in sorted(set(tasks))},
             "episodes": int(len(set(windows.episode[ids])))}
 
 
 def episode_as_deployed(reflex: ReflexGRU, windows: ReflexWindows, z: np.ndarray, episode: str
                         ) -> dict[str, np.ndarray]:
-    """One demonstration's time (M,), predictions and targets (M, 30), phase (M,), each chunk
+    """One demonstration's time (M,), predictions and targets (M, 18), gates (M, 2), each chunk
     contributing its first ``chunk_samples`` steps (as the diagram executes it)."""
     ids = np.flatnonzero(windows.episode == episode)
     if not len(ids):
@@ -92,24 +100,24 @@ def episode_as_deployed(reflex: ReflexGRU, windows: ReflexWindows, z: np.ndarray
     keep = windows.mask[ids][:, :C]
     take = lambda a: a[:, :C][keep]
     return {"time": take(windows.time[ids]), "pred": take(pred), "target": take(windows.target[ids]),
-            "phase": take(windows.phase[ids])}
+            "gate": take(windows.gate[ids])}
 
 
 def plot_reflex_predictions(reflex: ReflexGRU, windows: ReflexWindows, z: np.ndarray, episode: str,
                             path=None):
-    """Predicted F_ref and Φ_K against F_intent and the Φ_K label over one (held-out)
-    demonstration, per arm (columns) and axis; Phase II shaded. Returns the figure; saved to
-    `path` if given."""
+    """Predicted F_ref and Φ_K against their labels over one (held-out) demonstration, per arm
+    (columns) and axis; where that arm's gate is on shaded. Returns the figure; saved to `path`
+    if given."""
     import matplotlib.pyplot as plt
 
     d = episode_as_deployed(reflex, windows, z, episode)
-    t, contact = d["time"], d["phase"] == CONTACT_PHASE
+    t = d["time"]
     fig, axes = plt.subplots(4, len(ARMS), figsize=(11, 9), sharex=True, constrained_layout=True)
     for col, arm in enumerate(ARMS):
         sl = REFLEX_SLICES[arm]
         for i, axis in enumerate("xyz"):
             ax = axes[i, col]
-            ax.plot(t, d["target"][:, sl["F_ref"]][:, i], "k", lw=1.2, label="F_intent (label)")
+            ax.plot(t, d["target"][:, sl["F_ref"]][:, i], "k", lw=1.2, label="g·F_intent (label)")
             ax.plot(t, d["pred"][:, sl["F_ref"]][:, i], "C1", lw=1.0, label="F_ref (reflex)")
             ax.set_ylabel(f"F{axis} [N]")
         ax = axes[3, col]
@@ -121,11 +129,12 @@ def plot_reflex_predictions(reflex: ReflexGRU, windows: ReflexWindows, z: np.nda
         ax.set_xlabel("time [s]")
         axes[0, col].set_title(f"{arm} arm")
         for ax in axes[:, col]:
-            ax.fill_between(t, 0, 1, where=contact, color="0.9", transform=ax.get_xaxis_transform(), lw=0)
+            ax.fill_between(t, 0, 1, where=d["gate"][:, col] >= 0.5, color="0.9",
+                            transform=ax.get_xaxis_transform(), lw=0)
     axes[0, 0].legend(loc="best", fontsize=8)
     axes[3, 0].legend(loc="best", fontsize=8, ncol=3)
     fig.suptitle(f"{episode}: reflex outputs as deployed (chunk every {windows.chunk_samples} steps), "
-                 f"Phase II shaded")
+                 f"gate on shaded")
     if path is not None:
         fig.savefig(path, dpi=120)
     return fig

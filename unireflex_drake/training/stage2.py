@@ -12,10 +12,14 @@ The recipe (``train_stage2``):
 5. optimise: AdamW over the reflex's parameters only; each window is one teacher-forced
    sequence from its chunk start with the hidden state carried step to step
    (``ReflexGRU.forward_sequence``: h₀ from z and the pose, then one GRU step per fast sample —
-   never re-run over a sliding window); loss = w_pose·MSE(x_reflex) + w_force·L1(F_ref)
-   (both normalised) + w_stiffness·BCE(Φ_K) over Phase II samples;
+   never re-run over a sliding window); loss = w_pose·MSE(Δx) + w_force·L1(F_ref) (both
+   normalised; over every sample: their labels are zero where the gate is off) +
+   w_stiffness·BCE(Φ_K) weighted by the gate g (the stiffness matters only where it is on);
 6. select: the epoch with the lowest validation loss; save it (networks/reflex_checkpoint.py)
-   with the config, the data split and the test metrics (reflex_eval.py).
+   with its deployment contract (``diagram.reflex_contract``: the rates, latency, chunk
+   refresh, feedback and gate it was trained for — from the scenario's ``controllers``, the
+   settings ``MakeUniReflexDiagram`` then checks), the config, the data split and the test
+   metrics (reflex_eval.py).
 """
 
 from __future__ import annotations
@@ -33,12 +37,11 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from unireflex_drake.dataset.loader import EXECUTE_STEPS
 from unireflex_drake.networks.checkpoint import load_checkpoint
 from unireflex_drake.networks.reflex_checkpoint import backbone_digest, save_reflex
 from unireflex_drake.networks.reflex_gru import REFLEX_OUTPUT_DIM, REFLEX_SLICES, ReflexGRU
 from unireflex_drake.training.latent_cache import cached_latents
-from unireflex_drake.training.stage2_data import POSE_FEEDBACK_COLUMNS, TEST, TRAIN, VAL, ReflexWindows
+from unireflex_drake.training.stage2_data import TEST, TRAIN, VAL, ReflexWindows
 
 
 
@@ -47,65 +50,67 @@ def _columns(field_name: str) -> torch.Tensor:
                          for i in range(REFLEX_OUTPUT_DIM)[arm[field_name]]])
 
 
-POSE_COLUMNS, FORCE_COLUMNS, PHI_COLUMNS = _columns("x_reflex"), _columns("F_ref"), _columns("Phi_K")
-CONTACT_PHASE = 2
+POSE_COLUMNS, FORCE_COLUMNS, PHI_COLUMNS = _columns("delta_x"), _columns("F_ref"), _columns("Phi_K")
 
 
 @dataclass
 class Stage2Config:
-    """Stage II settings (rates default to the scenario's: 10 Hz actions, 100 Hz reflex)."""
+    """Stage II settings. The rates, latency, chunk refresh, reflex width and gate are the
+    scenario's ``controllers`` (``override``, a scenario YAML override, e.g. ``{controllers:
+    {reflex: {period: 0.02}}}``): what the reflex will run with."""
 
     backbone: str = ""  # the frozen backbone's checkpoint (.safetensors)
     data: str = ""  # the dataset store
     out: str = ""  # the reflex checkpoint to write (.safetensors)
     cache_dir: str = ""  # where the latents are cached (default: beside `out`)
+    override: str = ""  # scenario override for the controllers the reflex will run with
     epochs: int = 30
     batch_size: int = 64
     lr: float = 1e-3
     weight_decay: float = 1e-4
     grad_clip: float = 1.0
     seed: int = 0
-    hidden_dim: int = 256  # controllers.reflex.hidden_dim
-    reflex_period: float = 0.01  # controllers.reflex.period [s]
-    action_period: float = 0.1  # controllers.policy.action_period [s]
-    execute_steps: int | None = None  # None: the backbone's own (controllers.policy)
-    latency: float = 0.1  # controllers.policy.latency [s]: the observation is this old
-    pose_target: str = "x_slave"  # dataset.Stage2Windows
-    lookahead: float = 0.1  # x_reflex is the pose target this far ahead [s] (dataset.Stage2Windows)
-    residual_pose: bool = True  # x_reflex = measured pose + Δ (networks.reflex_gru)
     loss_weights: dict = field(default_factory=lambda: {"pose": 1.0, "force": 2.0, "stiffness": 0.5})
     window_margin: float = 0.2  # fast steps past a chunk's execution to train on [s] (stage2_data)
     val_fraction: float = 0.1
     test_fraction: float = 0.1
-    min_std: float = 1e-2
     latent_batch_size: int = 256
     half: bool = False  # store the parameters in float16
     tasks: list = field(default_factory=list)  # default: every task of the store
 
     def validate(self) -> None:
-        for name in ("epochs", "batch_size", "hidden_dim", "latent_batch_size"):
+        for name in ("epochs", "batch_size", "latent_batch_size"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"Stage2Config.{name} must be >= 1, got {getattr(self, name)}")
-        if not (self.lr > 0 and self.grad_clip > 0 and self.min_std > 0 and self.reflex_period > 0
-                and self.action_period > 0 and self.latency >= 0 and self.window_margin >= 0
-                and self.lookahead >= 0):
-            raise ValueError(f"need lr, grad_clip, min_std, reflex_period, action_period > 0 and "
-                             f"latency, window_margin, lookahead >= 0; got {self.lr}, {self.grad_clip}, {self.min_std}, "
-                             f"{self.reflex_period}, {self.action_period}, {self.latency}")
-        if self.reflex_period > self.action_period:
-            raise ValueError(f"reflex_period = {self.reflex_period} s must not exceed "
-                             f"action_period = {self.action_period} s")
+        if not (self.lr > 0 and self.grad_clip > 0 and self.window_margin >= 0):
+            raise ValueError(f"need lr, grad_clip > 0 and window_margin >= 0; got {self.lr}, "
+                             f"{self.grad_clip}, {self.window_margin}")
         unknown = sorted(set(self.loss_weights) - {"pose", "force", "stiffness"})
         if unknown or any(float(w) < 0 for w in self.loss_weights.values()):
             raise ValueError(f"loss_weights takes pose, force, stiffness >= 0; got {self.loss_weights}")
         for name in ("backbone", "out"):
             if not getattr(self, name):
                 raise ValueError(f"Stage2Config.{name} is empty")
+        controllers = self.controllers()
+        if controllers.reflex.period > controllers.policy.action_period:
+            raise ValueError(f"controllers.reflex.period = {controllers.reflex.period} s must not "
+                             f"exceed controllers.policy.action_period = "
+                             f"{controllers.policy.action_period} s")
+
+    def scenario(self):
+        """The scenario whose ``controllers`` the reflex is trained for."""
+        from unireflex_drake.scenario import load_scenario
+
+        return load_scenario("wipe_incline_demo", override=self.override or None)
+
+    def controllers(self):
+        return self.scenario().controllers
 
     @property
     def fast_steps_per_action(self) -> float:
         """Reflex steps per action (2.5 for a 25 Hz reflex under 10 Hz actions)."""
-        ratio = self.action_period / self.reflex_period
+        c = self.controllers()
+        ratio = c.policy.action_period / c.reflex.period
         return float(round(ratio)) if abs(ratio - round(ratio)) < 1e-9 else ratio
 
 
@@ -130,64 +135,68 @@ def freeze(backbone: torch.nn.Module) -> torch.nn.Module:
 
 
 def windows_for(config: Stage2Config, backbone: torch.nn.Module) -> ReflexWindows:
-    """The reflex windows of ``config.data`` for `backbone` at the config's rates."""
-    execute = config.execute_steps or int(getattr(backbone, "execute_steps", EXECUTE_STEPS))
+    """The reflex windows of ``config.data`` for `backbone` at the scenario's rates and gate."""
+    c = config.controllers()
     return ReflexWindows.from_store(
-        config.data, tasks=config.tasks or None, horizon=backbone.horizon,
-        action_period=config.action_period, execute_steps=execute,
-        reflex_period=config.reflex_period, latency=config.latency, pose_target=config.pose_target,
-        seed=config.seed, val_fraction=config.val_fraction, test_fraction=config.test_fraction,
-        margin=config.window_margin, lookahead=config.lookahead, task_names=backbone.task_names)
+        config.data, c.gate, tasks=config.tasks or None, horizon=backbone.horizon,
+        action_period=c.policy.action_period,
+        execute_steps=c.policy.resolved_execute_steps(backbone), reflex_period=c.reflex.period,
+        latency=c.policy.latency, seed=config.seed, val_fraction=config.val_fraction,
+        test_fraction=config.test_fraction, margin=config.window_margin,
+        task_names=backbone.task_names)
 
 
 def make_reflex(backbone: torch.nn.Module, windows: ReflexWindows, config: Stage2Config) -> ReflexGRU:
-    """A ReflexGRU sized for `backbone` and the rates, normaliser from the train split."""
+    """A ReflexGRU sized for `backbone` and the rates, normaliser from the train split, its
+    contract the scenario's."""
+    from unireflex_drake.diagram import reflex_contract
+
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(config.seed)
         reflex = ReflexGRU(latent_dim=backbone.latent_dim, horizon=backbone.horizon,
                            feedback_dim=windows.feedback.shape[-1], pose_dim=windows.pose0.shape[-1],
-                           hidden_dim=config.hidden_dim,
+                           hidden_dim=config.controllers().reflex.hidden_dim,
                            fast_steps_per_action=config.fast_steps_per_action,
-                           max_fast_steps=max(windows.steps, math.ceil(backbone.horizon * config.fast_steps_per_action)),
-                           pose_feedback_columns=POSE_FEEDBACK_COLUMNS if config.residual_pose else None)
-    reflex.set_normalizer(**windows.normalizer_stats(config.min_std, config.residual_pose))
+                           max_fast_steps=max(windows.steps, math.ceil(backbone.horizon * config.fast_steps_per_action)))
+    reflex.set_normalizer(**windows.normalizer_stats())
+    reflex.contract = reflex_contract(config.scenario(), backbone)
     return reflex
 
 
 def batch_tensors(windows: ReflexWindows, z: np.ndarray, ids: np.ndarray) -> dict[str, torch.Tensor]:
-    """Windows `ids` (B,) -> z (B, T, H), pose0 (B, 18), feedback (B, N, 42), target (B, N, 30),
-    mask (B, N) bool, contact (B, N) bool (Phase II samples), force_scale (B,) [N]."""
+    """Windows `ids` (B,) -> z (B, T, H), pose0 (B, 18), feedback (B, N, F), target (B, N, 18),
+    mask (B, N) bool, gate (B, N, 2) (g per arm), force_scale (B,) [N]."""
     return {"z": torch.from_numpy(z[ids]), "pose0": torch.from_numpy(windows.pose0[ids]),
             "force_scale": torch.from_numpy(windows.force_scale[ids]),
             "feedback": torch.from_numpy(windows.feedback[ids]),
             "target": torch.from_numpy(windows.target[ids]),
             "mask": torch.from_numpy(windows.mask[ids]),
-            "contact": torch.from_numpy((windows.phase[ids] == CONTACT_PHASE) & windows.mask[ids])}
+            "gate": torch.from_numpy(windows.gate[ids])}
 
 
 def teacher_forced(reflex: ReflexGRU, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-    """(B, N, 30) the reflex's outputs over each window from its chunk start, fed the recorded
+    """(B, N, 18) the reflex's outputs over each window from its chunk start, fed the recorded
     feedback (what GruReflex computes in the diagram on the same inputs)."""
     return reflex.forward_sequence(batch["z"], batch["pose0"], batch["feedback"])
 
 
 def reflex_loss(reflex: ReflexGRU, out: torch.Tensor, batch: dict[str, torch.Tensor],
                 weights: dict[str, float]) -> tuple[torch.Tensor, dict[str, float]]:
-    """(total, parts) for outputs `out` (B, N, 30) against ``batch["target"]``: the pose error
-    in units of its normaliser's std, the force error relative to ``batch["force_scale"]`` (B,)
-    (the window's task's force level; without it, the normaliser's std)."""
-    target, mask, contact = batch["target"], batch["mask"], batch["contact"]
+    """(total, parts) for outputs `out` (B, N, 18) against ``batch["target"]``: Δx in units of
+    its normaliser's std and F_ref relative to ``batch["force_scale"]`` (B,) (the window's
+    task's force level) over every valid sample, Φ_K's BCE weighted by each arm's gate."""
+    target, mask = batch["target"], batch["mask"]
     std = reflex.out_std
     pose = ((out[..., POSE_COLUMNS] - target[..., POSE_COLUMNS]) / std[POSE_COLUMNS]).pow(2)
-    scale = batch["force_scale"][:, None, None] if "force_scale" in batch else std[FORCE_COLUMNS]
-    force = ((out[..., FORCE_COLUMNS] - target[..., FORCE_COLUMNS]) / scale).abs()
+    force = ((out[..., FORCE_COLUMNS] - target[..., FORCE_COLUMNS])
+             / batch["force_scale"][:, None, None]).abs()
     phi = F.binary_cross_entropy(out[..., PHI_COLUMNS].clamp(1e-6, 1 - 1e-6), target[..., PHI_COLUMNS],
                                  reduction="none")
     m = mask.to(out.dtype)[..., None]
-    c = contact.to(out.dtype)[..., None]
+    g = batch["gate"].repeat_interleave(3, dim=-1) * m  # (B, N, 6): each arm's g on its 3 axes
     parts = {"pose": (pose * m).sum() / (m.sum() * pose.shape[-1]).clamp(min=1),
              "force": (force * m).sum() / (m.sum() * force.shape[-1]).clamp(min=1),
-             "stiffness": (phi * c).sum() / (c.sum() * phi.shape[-1]).clamp(min=1)}
+             "stiffness": (phi * g).sum() / g.sum().clamp(min=1)}
     total = sum(float(weights.get(k, 0.0)) * v for k, v in parts.items())
     return total, {k: float(v.detach()) for k, v in parts.items()}
 

@@ -5,18 +5,21 @@ T_slow·P fast samples the reflex runs over while that chunk's z is current) int
 
 - ``obs`` (W, OBS_DIM) padded, ``task`` (W,): the frozen backbone's input (gives z);
 - ``pose0`` (W, 18): both arms' TCP pose at the chunk start (h₀'s pose input);
-- ``feedback`` (W, N, 42): e_t in ``diagram.FEEDBACK_PORTS`` order — per field of
-  ``FEEDBACK_FIELDS`` (wrench, TCP pose, TCP velocity), left arm then right arm;
-- ``target`` (W, N, 30): the reflex output layout (``networks.reflex_gru``): per arm
-  [x_reflex (9), F_ref = F_intent (3), Φ_K (3)], Φ_K = diag(K_label) clipped to [0, 1] (the
-  label's per-axis stiffness share: |n_i| + ε, or n_i² + ε for the outer-product label);
-- ``phase`` (W, N) int8 and ``mask`` (W, N) bool (False past the episode's end);
+- ``feedback`` (W, N, F): e_t in ``networks.reflex_feedback.FEEDBACK`` order — both arms' TCP
+  pose (``x_slave``), then both gates g: the diagram's ``ContactGate`` (its parameters:
+  `gate`) run over the episode's logged wrench and grasp status, the weight of what each hand
+  holds taken out (``gate_trajectory``) — what the deployed gate would have said;
+- ``target`` (W, N, 18): the reflex output layout (``networks.reflex_gru``): per arm
+  [Δx = g·(x_master − x_slave) (3), F_ref = g·F_intent (3), Φ_K = diag(K_label) clipped to
+  [0, 1] (3)] — the intent where the gate hands the arm to the reflex, zero where it does not
+  (in free motion the demonstrations' Δx is the servo's lag, not an intent);
+- ``gate`` (W, N, 2): g per arm, the Φ_K loss's weight; ``phase`` (W, N) int8, ``mask`` (W, N)
+  bool (False past the episode's end);
 - ``split`` (W,): TRAIN / VAL / TEST, whole episodes drawn per task from the seed, so the test
   demonstrations are never seen in training or model selection;
-- ``force_scale`` (W,): the mean |F_intent| component over the Phase II samples of the window's
-  task in the train split [N] — the force loss is relative to it, so a task of gentle forces
-  (Peel Note's pull) weighs as much as one of firm forces (a wipe), as the per-task relative
-  error the reflex is judged by does.
+- ``force_scale`` (W,): the mean |F_ref label| component over the contact samples (g ≥ ½) of
+  the window's task in the train split [N] — the force loss is relative to it, so a task of
+  gentle forces (Peel Note's pull) weighs as much as one of firm forces (a wipe).
 
 N = min(T_slow·P, C + margin) / stride fast steps per window: the C = execute_steps·P samples a
 chunk is executed for before the next replaces it, plus `margin` [s] (a late chunk), at most the
@@ -25,6 +28,7 @@ whole chunk; with a reflex period `stride` times the log period, every stride-th
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,21 +37,21 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from unireflex_drake.dataset import ACTION_PERIOD, HORIZON, EpisodeStore, Stage2Windows, load
-from unireflex_drake.dataset.loader import ARMS, STAGE2_FEEDBACK, Episode, samples_per
+from unireflex_drake.dataset.loader import ARMS, Episode, samples_per
 from unireflex_drake.dataset.store import array_digest
 from unireflex_drake.networks.conditioning import TASK_NAMES, pad_observation, task_index
+from unireflex_drake.networks.reflex_feedback import FEEDBACK
 from unireflex_drake.networks.reflex_gru import REFLEX_OUTPUT_DIM, REFLEX_SLICES
 
 TRAIN, VAL, TEST = 0, 1, 2
 SPLIT_NAMES = ("train", "val", "test")
-FEEDBACK_FIELDS = STAGE2_FEEDBACK  # dataset field -> station port: wrench, tcp_pose, tcp_velocity
-FEEDBACK_PORT_OF_FIELD = {"wrench": "wrench", "x_slave": "tcp_pose", "tcp_velocity": "tcp_velocity"}
-# The feedback columns of each arm's measured TCP pose (x_slave), left then right (18).
-FEEDBACK_WIDTHS = {"wrench": 6, "x_slave": 9, "tcp_velocity": 6}  # per arm
-_POSE_OFFSET = sum(2 * FEEDBACK_WIDTHS[f] for f in FEEDBACK_FIELDS[:FEEDBACK_FIELDS.index("x_slave")])
-POSE_FEEDBACK_COLUMNS = [_POSE_OFFSET + 9 * a + i for a in range(2) for i in range(9)]
-STAGE2_FIELDS = ("time", "phase", "keypoints", "x_slave", "x_master", "gripper", "wrench", "tcp_velocity",
-                 "F_intent", "K_label")
+STAGE2_FIELDS = ("time", "phase", "keypoints", "x_slave", "x_master", "gripper", "wrench",
+                 "delta_x", "F_intent", "K_label")
+GRAVITY = np.array([0.0, 0.0, -9.81])
+# Normaliser floors (finding 5 of the closed-loop review: a holding arm's logged pose barely
+# moves, and a normaliser of its std blows a millimetre of sag under the VIC up to many std).
+MIN_POSITION_STD, MIN_ROTATION_STD = 0.01, 0.05  # [m], [1] (6-D rotation entries)
+MIN_DELTA_X_STD, MIN_FORCE_STD = 0.001, 1.0  # [m], [N]
 
 
 def phi_label(K_label: np.ndarray) -> np.ndarray:
@@ -73,31 +77,63 @@ def split_episodes(n: int, seed: int, task: int, val_fraction: float,
     return out
 
 
+def held_masses(task: str) -> dict[str, float]:
+    """{arm: mass [kg] of the object it grasps in `task`} (the station's ``held_object_mass``;
+    the same for every layout of a task)."""
+    from unireflex_drake.scenario import load_scenario
+    from unireflex_drake.station.bimanual_station import MakeBimanualStation
+
+    station = MakeBimanualStation(load_scenario(f"{task}_demo"))
+    return {arm: station.held_object_mass(arm) for arm in ARMS}
+
+
+def with_gates(episode: Episode, gate, masses: Mapping[str, float]) -> Episode:
+    """`episode` with a ``gate`` field (N, 2): each arm's gate (ContactGateParams `gate`, run at
+    the episode's log period) over its logged wrench, the held object's weight taken out."""
+    from unireflex_drake.systems.contact_gate import gate_trajectory
+
+    t = episode.arrays["time"]
+    params = dataclasses.replace(gate, period=float(np.median(np.diff(t))))
+    g = np.stack([gate_trajectory(params, episode.arrays["wrench"][:, a], episode.arrays["gripper"][:, a],
+                                  masses[arm] * GRAVITY, t0=float(t[0]))
+                  for a, arm in enumerate(ARMS)], axis=1)
+    return dataclasses.replace(episode, arrays={**episode.arrays, "gate": g})
+
+
 def _feedback(item: Mapping[str, np.ndarray]) -> np.ndarray:
-    """(N, 42) e_t of one Stage2Windows item (FEEDBACK_PORTS order: field-major, arm-minor)."""
-    return np.concatenate([item[f][:, a] for f in FEEDBACK_FIELDS for a in range(len(ARMS))], axis=-1)
+    """(N, F) e_t of one Stage2Windows item, in FEEDBACK order."""
+    columns = []
+    for name, _ in FEEDBACK:
+        arm, signal = name.split(".")
+        a = ARMS.index(arm)
+        columns.append(item["x_slave"][:, a] if signal == "tcp_pose" else item["gate"][:, a, None])
+    return np.concatenate(columns, axis=-1)
 
 
 def _target(item: Mapping[str, np.ndarray]) -> np.ndarray:
-    """(N, 30) the reflex output layout of one item's targets."""
+    """(N, 18) the reflex output layout of one item's labels (module docstring)."""
     out = np.empty((len(item["mask"]), REFLEX_OUTPUT_DIM))
     phi = phi_label(item["K_label"])  # (N, 2, 3)
+    g = item["gate"]  # (N, 2)
     for a, arm in enumerate(ARMS):
         sl = REFLEX_SLICES[arm]
-        out[:, sl["x_reflex"]] = item["x_reflex"][:, a]
-        out[:, sl["F_ref"]] = item["F_ref"][:, a]
+        out[:, sl["delta_x"]] = g[:, a, None] * item["delta_x"][:, a]
+        out[:, sl["F_ref"]] = g[:, a, None] * item["F_intent"][:, a]
         out[:, sl["Phi_K"]] = phi[:, a]
     return out
 
 
 def _force_scales(arrays: Mapping[str, np.ndarray], floor: float = 0.1) -> np.ndarray:
-    """(W,) per window, its task's mean |F_intent| component over train-split Phase II samples
-    (the mean over all tasks where a task has none), at least `floor` N."""
-    force_cols = [i for arm in ARMS for i in range(REFLEX_OUTPUT_DIM)[REFLEX_SLICES[arm]["F_ref"]]]
-    contact = (arrays["phase"] == 2) & arrays["mask"] & (arrays["split"] == TRAIN)[:, None]  # (W, N)
-    magnitude = np.abs(arrays["target"][..., force_cols]).mean(-1)  # (W, N)
-    overall = magnitude[contact].mean() if contact.any() else 1.0
+    """(W,) per window, its task's mean |F_ref label| component over train-split contact
+    samples (g ≥ ½; the mean over all tasks where a task has none), at least `floor` N."""
     scale = np.empty(len(arrays["task"]), dtype=np.float32)
+    train = (arrays["split"] == TRAIN)[:, None] & arrays["mask"]
+    magnitudes, contacts = [], []
+    for arm in ARMS:
+        magnitudes.append(np.abs(arrays["target"][..., REFLEX_SLICES[arm]["F_ref"]]).mean(-1))
+        contacts.append((arrays["gate"][..., ARMS.index(arm)] >= 0.5) & train)
+    magnitude, contact = np.concatenate(magnitudes, 1), np.concatenate(contacts, 1)
+    overall = magnitude[contact].mean() if contact.any() else 1.0
     for task in np.unique(arrays["task"]):
         rows = arrays["task"] == task
         mine = contact[rows]
@@ -114,6 +150,7 @@ class ReflexWindows:
     pose0: np.ndarray
     feedback: np.ndarray
     target: np.ndarray
+    gate: np.ndarray
     phase: np.ndarray
     mask: np.ndarray
     split: np.ndarray
@@ -134,25 +171,27 @@ class ReflexWindows:
         return self.feedback.shape[1]
 
     @classmethod
-    def build(cls, episodes: Mapping[str, Sequence[Episode]], horizon: int = HORIZON,
+    def build(cls, episodes: Mapping[str, Sequence[Episode]], gate, horizon: int = HORIZON,
               action_period: float = ACTION_PERIOD, execute_steps: int = 8,
-              reflex_period: float = 0.01, latency: float = 0.0, pose_target: str = "x_slave",
-              seed: int = 0, val_fraction: float = 0.1, test_fraction: float = 0.1,
-              margin: float = 0.2, lookahead: float = 0.0,
-              task_names: Sequence[str] = TASK_NAMES) -> "ReflexWindows":
-        """Windows of `episodes` (task name -> episodes) for a reflex of `reflex_period`, a
-        backbone of `horizon` run with `execute_steps` and inference `latency` [s]."""
-        parts: dict[str, list] = {k: [] for k in ("obs", "task", "pose0", "feedback", "target", "phase",
-                                                   "mask", "split", "episode", "start", "time")}
+              reflex_period: float = 0.01, latency: float = 0.0, seed: int = 0,
+              val_fraction: float = 0.1, test_fraction: float = 0.1, margin: float = 0.2,
+              task_names: Sequence[str] = TASK_NAMES,
+              masses: Mapping[str, Mapping[str, float]] | None = None) -> "ReflexWindows":
+        """Windows of `episodes` (task name -> episodes) for a reflex of `reflex_period` beside
+        gates of ContactGateParams `gate`, a backbone of `horizon` run with `execute_steps` and
+        inference `latency` [s]. `masses`: task -> arm -> held mass [kg] (``held_masses``)."""
+        parts: dict[str, list] = {k: [] for k in ("obs", "task", "pose0", "feedback", "target", "gate",
+                                                   "phase", "mask", "split", "episode", "start", "time")}
         strides = set()
         for name in sorted(episodes, key=lambda n: task_index(n, task_names)):
-            eps = list(episodes[name])
+            task_masses = (masses or {}).get(name) or held_masses(name)
+            eps = [with_gates(e, gate, task_masses) for e in episodes[name]]
             if not eps:
                 continue
             ti = task_index(name, task_names)
             windows = Stage2Windows(eps, horizon=horizon, action_period=action_period,
-                                    execute_steps=execute_steps, pose_target=pose_target,
-                                    latency=latency, lookahead=lookahead)
+                                    execute_steps=execute_steps, feedback=("x_slave", "gate"),
+                                    latency=latency)
             split = split_episodes(len(eps), seed, ti, val_fraction, test_fraction)
             for e in eps:
                 strides.add(samples_per(reflex_period, e))
@@ -168,6 +207,7 @@ class ReflexWindows:
                 parts["pose0"].append(item["pose0"])
                 parts["feedback"].append(_feedback(item)[take])
                 parts["target"].append(_target(item)[take])
+                parts["gate"].append(item["gate"][take])
                 parts["phase"].append(item["phase"][take])
                 parts["mask"].append(item["mask"][take])
                 parts["split"].append(split[k])
@@ -186,55 +226,73 @@ class ReflexWindows:
         C = execute_steps * samples_per(action_period, next(e for v in episodes.values() for e in v))
         f32 = lambda k: np.stack(parts[k]).astype(np.float32)
         arrays = dict(obs=f32("obs"), task=np.asarray(parts["task"], np.int64), pose0=f32("pose0"),
-                      feedback=f32("feedback"), target=f32("target"),
+                      feedback=f32("feedback"), target=f32("target"), gate=f32("gate"),
                       phase=np.stack(parts["phase"]).astype(np.int8), mask=np.stack(parts["mask"]),
                       split=np.asarray(parts["split"], np.int8), episode=np.asarray(parts["episode"]),
                       start=np.asarray(parts["start"], np.int64), time=np.stack(parts["time"]))
         arrays["force_scale"] = _force_scales(arrays)
         h = hashlib.sha256(repr((horizon, action_period, execute_steps, reflex_period, latency,
-                                 pose_target, seed, val_fraction, test_fraction, margin,
-                                 lookahead)).encode())
+                                 seed, val_fraction, test_fraction, margin,
+                                 dataclasses.asdict(gate))).encode())
         for k in sorted(arrays):
             h.update(array_digest(arrays[k]).encode())
         return cls(**arrays, stride=stride, chunk_samples=C // stride, task_names=tuple(task_names),
                    digest=h.hexdigest())
 
     @classmethod
-    def from_store(cls, path: str | Path, tasks: Sequence[str] | None = None, **kwargs) -> "ReflexWindows":
+    def from_store(cls, path: str | Path, gate, tasks: Sequence[str] | None = None,
+                   **kwargs) -> "ReflexWindows":
         """The whole episodes of `tasks` (default: every task in the store) at `path`."""
         names = EpisodeStore(path, mode="r").tasks() if tasks is None else list(tasks)
-        return cls.build({n: load(path, n, fields=STAGE2_FIELDS).episodes for n in names}, **kwargs)
+        return cls.build({n: load(path, n, fields=STAGE2_FIELDS).episodes for n in names}, gate,
+                         **kwargs)
 
     def indices(self, split: int) -> np.ndarray:
         return np.flatnonzero(self.split == split)
 
-    def normalizer_stats(self, min_std: float = 1e-2, residual_pose: bool = False,
-                         min_pose_std: float = 1e-3) -> dict[str, np.ndarray]:
-        """ReflexGRU.set_normalizer keyword arguments from the TRAIN windows' valid samples
-        (std floored at `min_std`; Φ_K entries 0/1, it is a sigmoid). With `residual_pose` the
-        x_reflex entries are those of x_reflex − the measured pose (floored at `min_pose_std`)."""
+    def normalizer_stats(self) -> dict[str, np.ndarray]:
+        """ReflexGRU.set_normalizer keyword arguments from the TRAIN windows' valid samples:
+        the poses' std floored at MIN_POSITION_STD / MIN_ROTATION_STD, the gates unnormalised
+        (0/1 already), Δx's and F_ref's statistics over the contact samples (g ≥ ½, where they
+        are not zero), floored at MIN_DELTA_X_STD / MIN_FORCE_STD; Φ_K entries 0/1 (a sigmoid)."""
         train = self.indices(TRAIN)
         if not len(train):
             raise ValueError("no training windows")
         valid = self.mask[train]  # (W, N)
 
-        def stats(x, floor=min_std):
+        def stats(x):
             x = x.astype(np.float64)
-            return x.mean(0).astype(np.float32), np.maximum(x.std(0), floor).astype(np.float32)
+            return x.mean(0), x.std(0)
 
         fb_mean, fb_std = stats(self.feedback[train][valid])
-        target = self.target[train][valid]  # (S, 30)
-        out_mean, out_std = stats(target)
-        if residual_pose:
-            cols = [i for arm in ARMS for i in range(REFLEX_OUTPUT_DIM)[REFLEX_SLICES[arm]["x_reflex"]]]
-            delta = target[:, cols] - self.feedback[train][valid][:, POSE_FEEDBACK_COLUMNS]
-            out_mean[cols], out_std[cols] = stats(delta, min_pose_std)
-        for arm in ARMS:
-            sl = REFLEX_SLICES[arm]["Phi_K"]
-            out_mean[sl], out_std[sl] = 0.0, 1.0
+        offset = 0
+        for name, size in FEEDBACK:
+            sl = slice(offset, offset + size)
+            if name.endswith(".gate"):
+                fb_mean[sl], fb_std[sl] = 0.0, 1.0
+            else:
+                fb_std[offset:offset + 3] = np.maximum(fb_std[offset:offset + 3], MIN_POSITION_STD)
+                fb_std[offset + 3:offset + size] = np.maximum(fb_std[offset + 3:offset + size],
+                                                              MIN_ROTATION_STD)
+            offset += size
+        out_mean, out_std = np.zeros(REFLEX_OUTPUT_DIM), np.ones(REFLEX_OUTPUT_DIM)
+        target, gate = self.target[train], self.gate[train]
+        for a, arm in enumerate(ARMS):
+            contact = valid & (gate[..., a] >= 0.5)
+            for field, floor in (("delta_x", MIN_DELTA_X_STD), ("F_ref", MIN_FORCE_STD)):
+                sl = REFLEX_SLICES[arm][field]
+                if contact.any():
+                    mean, std = stats(target[contact][:, sl])
+                    out_mean[sl], out_std[sl] = mean, np.maximum(std, floor)
+                else:
+                    out_std[sl] = floor
         pose_mean, pose_std = stats(self.pose0[train])
-        return dict(feedback_mean=fb_mean, feedback_std=fb_std, out_mean=out_mean, out_std=out_std,
-                    pose_mean=pose_mean, pose_std=pose_std)
+        pose_std[[0, 1, 2, 9, 10, 11]] = np.maximum(pose_std[[0, 1, 2, 9, 10, 11]], MIN_POSITION_STD)
+        rotation = [i for i in range(18) if i % 9 >= 3]
+        pose_std[rotation] = np.maximum(pose_std[rotation], MIN_ROTATION_STD)
+        f32 = lambda x: np.asarray(x, np.float32)
+        return dict(feedback_mean=f32(fb_mean), feedback_std=f32(fb_std), out_mean=f32(out_mean),
+                    out_std=f32(out_std), pose_mean=f32(pose_mean), pose_std=f32(pose_std))
 
     def describe(self) -> dict[str, Any]:
         per_task: dict[str, dict[str, int]] = {}
