@@ -1,5 +1,6 @@
-"""benchmarks/frozen_policy_success.py: saved runs of disjoint seeds merge into one table, and
-an episode saved twice (or a frozen run mixed with a UniReflex one) is refused."""
+"""benchmarks/frozen_policy_success.py: saved runs of disjoint seeds merge into one table, a
+frozen and a UniReflex run of the same seeds into two rows with the Δ between them, and an
+episode saved twice is refused."""
 
 import json
 from pathlib import Path
@@ -8,35 +9,48 @@ import pytest
 
 from benchmark_scripts import load_benchmark
 
-FROZEN = "frozen backbone under fixed impedance"
-
 
 @pytest.fixture(scope="module")
 def bench():
     return load_benchmark("frozen_policy_success")
 
 
-def _run(path: Path, title: str, seeds, phase_I=1.0) -> str:
-    path.write_text(json.dumps({"title": title, "command": [], "episodes": [
-        {"kind": "dp", "task": "peel_note", "seed": s, "result": {"phase_I": phase_I, "phase_II": 0.0}}
-        for s in seeds]}))
+def _run(path: Path, seeds, phase_I=1.0, phase_II=0.0, diagram=None) -> str:
+    episodes = [{"kind": "dp", "task": "peel_note", "seed": s,
+                 "result": {"phase_I": phase_I, "phase_II": phase_II, "safety_stops": 0.0}}
+                for s in seeds]
+    for e in episodes:
+        if diagram is not None:  # runs saved before the diagram was recorded are frozen ones
+            e["diagram"] = diagram
+    path.write_text(json.dumps({"command": [], "episodes": episodes}))
     return str(path)
 
 
-def test_saved_runs_merge_in_seed_order_and_print_one_row(bench, tmp_path, capsys):
-    a = _run(tmp_path / "a.json", FROZEN, [2002, 2000], phase_I=1.0)
-    b = _run(tmp_path / "b.json", FROZEN, [2001], phase_I=0.0)
-    results, title = bench.load_runs([a, b])
-    assert title == FROZEN
-    assert [seed for seed, _ in results["dp", "peel_note"]] == [2000, 2001, 2002]
-    bench.print_table(results, title)
-    row = [line for line in capsys.readouterr().out.splitlines() if line.startswith("dp")]
-    assert len(row) == 1 and "2/3" in row[0] and "0/3" in row[0]
+def _rows(text: str) -> list[list[str]]:
+    return [[c.strip() for c in line.split("|")[1:-1]] for line in text.splitlines()
+            if line.startswith("| dp")]
 
 
-def test_an_episode_saved_twice_or_mixed_diagrams_are_refused(bench, tmp_path):
-    a = _run(tmp_path / "a.json", FROZEN, [2000, 2001])
-    with pytest.raises(ValueError, match=r"\('dp', 'peel_note', 2001\) is in both"):
-        bench.load_runs([a, _run(tmp_path / "b.json", FROZEN, [2001])])
-    with pytest.raises(ValueError, match="different diagrams"):
-        bench.load_runs([a, _run(tmp_path / "c.json", "UniReflex", [2005])])
+def test_saved_runs_merge_into_one_row_per_diagram(bench, tmp_path):
+    a = _run(tmp_path / "a.json", [2002, 2000], phase_I=1.0)
+    b = _run(tmp_path / "b.json", [2001], phase_I=0.0, diagram="frozen")
+    episodes = bench.load_runs([a, b])
+    assert sorted(e["seed"] for e in episodes) == [2000, 2001, 2002]
+    assert {e["diagram"] for e in episodes} == {"frozen"}
+    (row,) = _rows(bench.table(episodes))
+    assert row[:4] == ["dp", "peel_note", "frozen", "3"]
+    assert row[4].startswith("2/3") and row[5].startswith("0/3")
+
+
+def test_a_frozen_and_a_unireflex_run_give_the_phase_two_difference(bench, tmp_path):
+    frozen = _run(tmp_path / "f.json", [2000, 2001, 2002, 2003], phase_II=0.0)
+    reflex = _run(tmp_path / "r.json", [2000, 2001, 2002, 2003], phase_II=1.0, diagram="unireflex")
+    rows = _rows(bench.table(bench.load_runs([frozen, reflex])))
+    assert [r[2] for r in rows] == ["frozen", "unireflex"]
+    assert rows[0][6] == "" and rows[1][6] == "+100"
+
+
+def test_an_episode_saved_twice_is_refused(bench, tmp_path):
+    a = _run(tmp_path / "a.json", [2000, 2001])
+    with pytest.raises(ValueError, match=r"\('dp', 'peel_note', 2001, 'frozen'\) is in both"):
+        bench.load_runs([a, _run(tmp_path / "b.json", [2001], diagram="frozen")])

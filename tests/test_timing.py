@@ -19,6 +19,7 @@ from unireflex_drake.analysis import (LatencyPath, Stage, analyze_latency, captu
                                       record_timing)
 from unireflex_drake.cli import main
 from unireflex_drake.systems.contact_gate import ContactGateParams
+from unireflex_drake.scenario import load_scenario
 
 torch.set_num_threads(1)
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -311,7 +312,9 @@ def test_unireflex_timing_cli_recovers_the_schedule_and_latency_chain(tmp_path, 
     assert recovered[("station::keypoint_noise", "state change")] == (0.01, 0.0)
 
     latency = {r["name"]: r for r in report["latency"]}
-    by_hand = {"reflex (gate)": gate_latency_by_hand(ContactGateParams(), 20.0),  # 22 ms
+    gate = load_scenario("wipe_incline_demo", override=OVERRIDE).controllers.gate
+    # the analysis steps the wrench by 4·force_on: 3 filter updates to cross 3 N, then 50 ms
+    by_hand = {"reflex (gate)": gate_latency_by_hand(gate, 4 * gate.force_on),  # 53 ms
                "reflex (GRU)": 0.01,  # a step just after a GRU tick waits one GRU period
                "slow policy": 0.02 + 0.01}  # sampled at the next k·P, active L later
     for name, expected in by_hand.items():
