@@ -129,3 +129,39 @@ def test_kept_tensor_is_a_copy():
         proj(x)
     x.add_(1.0)
     assert not torch.equal(hook.latent(), x)
+
+
+class _NormWithGate(nn.Module):
+    """Returns (x, gate), as openpi's Gemma RMSNorm does."""
+
+    def forward(self, x):
+        return x * torch.rsqrt(x.pow(2).mean(-1, keepdim=True) + 1e-6), torch.sigmoid(x)
+
+
+def test_a_tuple_output_never_raises_inside_the_forward():
+    norm, x = _NormWithGate(), torch.randn(2, 5, 8)
+    expected = norm(x)
+    hook = LatentHook(norm, on="output")
+    out = norm(x)  # the policy's forward runs on, unchanged
+    assert all(torch.equal(a, b) for a, b in zip(out, expected)) and hook.calls == 1
+    named = r"_NormWithGate \(output\): its output is a tuple.*output_index"
+    with pytest.raises(TypeError, match=named):
+        hook.latent()
+    hook.remove()
+    with LatentHook(norm, on="output", output_index=0) as first:
+        norm(x)
+    assert torch.equal(first.latent(), expected[0])
+    with LatentHook(norm, on="output", output_index=5) as wrong:
+        norm(x)  # an index the output does not have: reported, not raised here
+    with pytest.raises(TypeError, match="asked for element 5"):
+        wrong.latent()
+    with pytest.raises(ValueError, match="needs on='output'"):
+        LatentHook(norm, output_index=0)
+
+
+def test_a_keyword_only_call_is_reported_at_latent_not_raised():
+    proj = nn.Linear(8, 2)
+    with LatentHook(proj) as hook:
+        proj(input=torch.randn(2, 5, 8))
+    with pytest.raises(TypeError, match="no positional input"):
+        hook.latent()

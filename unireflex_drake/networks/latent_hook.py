@@ -16,6 +16,17 @@ declared, never guessed: ``"BTH"`` (a Linear head on (B, T, H) tokens, e.g. LeRo
     with LatentHook(model.final_conv[1], layout="BHT") as hook:
         actions = sample(model, obs)  # any loop calling the module K times
     z = hook.latent()  # (B, T, H), from the last call; hook.calls == K
+
+A hook never raises inside the policy's forward: a module whose hooked value is not a tensor
+(a norm that returns ``(x, gate)``, as openpi's Gemma RMSNorm does) records what it got, and
+``latent()`` then raises naming the module and the type; ``output_index=i`` takes element i of
+a tuple output instead. Where to hook three codebases (found on their real classes at random
+init, actions and weights bit-identical with the hook; the tests use same-shaped heads):
+LeRobot diffusion ``diffusion.unet.final_conv[1]`` (input, ``"BHT"``), diffusion_policy
+``model.final_conv[1]`` (input, ``"BHT"``), LeRobot π0 ``model.action_out_proj`` (input,
+``"BTH"``). A policy serving
+actions from a queue runs W_out only every ``n_action_steps`` calls, so its z belongs to the
+chunk being executed.
 """
 
 from __future__ import annotations
@@ -31,7 +42,11 @@ class LatentHook:
     `horizon` and `latent_dim`, when given, are checked against the recorded tensor."""
 
     def __init__(self, module: nn.Module, layout: str = "BTH", on: str = "input",
-                 horizon: int | None = None, latent_dim: int | None = None):
+                 horizon: int | None = None, latent_dim: int | None = None,
+                 output_index: int | None = None):
+        if output_index is not None and on != "output":
+            raise ValueError("output_index picks an element of a module's tuple output: it needs "
+                             "on='output'")
         if layout not in LAYOUTS:
             raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
         if on not in ("input", "output"):
@@ -39,27 +54,36 @@ class LatentHook:
         if not isinstance(module, nn.Module):
             raise TypeError(f"LatentHook needs an nn.Module, got {type(module).__name__}")
         self.module, self.layout, self.on = module, layout, on
-        self.horizon, self.latent_dim = horizon, latent_dim
+        self.horizon, self.latent_dim, self.output_index = horizon, latent_dim, output_index
         self.calls = 0
         self._last: Tensor | None = None
+        self._problem: str | None = None  # what the last call gave instead of a tensor
         if on == "input":
             self._handle = module.register_forward_pre_hook(self._pre_hook)
         else:
             self._handle = module.register_forward_hook(self._post_hook)
 
     # ---- hook functions: record, return None (nothing is replaced) ----------------------------
-    def _record(self, x) -> None:
-        if not isinstance(x, Tensor):
-            raise TypeError(f"LatentHook on {type(self.module).__name__}: expected a tensor, got "
-                            f"{type(x).__name__}")
+    def _record(self, x, what: str) -> None:
         self.calls += 1
-        self._last = x.detach().clone()  # the only tensor kept: the previous step's is dropped
+        if isinstance(x, Tensor):
+            self._last, self._problem = x.detach().clone(), None  # only the last step is kept
+        else:  # never raise inside the policy's forward: latent() reports it
+            self._last = None
+            self._problem = (f"LatentHook on {type(self.module).__name__} ({self.on}): its {what} "
+                             f"is a {type(x).__name__}, not a tensor")
 
     def _pre_hook(self, module: nn.Module, args: tuple) -> None:
-        self._record(args[0] if args else None)
+        self._record(args[0] if args else None, "first positional input" if args else
+                     "call has no positional input (keyword arguments only)")
 
     def _post_hook(self, module: nn.Module, args: tuple, output) -> None:
-        self._record(output)
+        if self.output_index is None:
+            self._record(output, "output")
+        elif isinstance(output, (tuple, list)) and -len(output) <= self.output_index < len(output):
+            self._record(output[self.output_index], f"output[{self.output_index}]")
+        else:
+            self._record(output, f"output (asked for element {self.output_index})")
 
     # ---- reading ------------------------------------------------------------------------------
     @property
@@ -69,10 +93,13 @@ class LatentHook:
 
     def reset(self) -> None:
         """Forget the recorded tensor and the call count (e.g. before a new chunk)."""
-        self.calls, self._last = 0, None
+        self.calls, self._last, self._problem = 0, None, None
 
     def latent(self) -> Tensor:
         """z (B, T, H) from the last call (a channel-first (B, H, T) tensor is transposed)."""
+        if self._problem is not None:
+            raise TypeError(self._problem + (": pass output_index=i to take element i of a tuple"
+                                             if self.on == "output" else ""))
         if self._last is None:
             raise RuntimeError(f"LatentHook on {type(self.module).__name__} has not fired since "
                                f"its last reset")
