@@ -111,6 +111,25 @@ def test_not_a_checkpoint(tmp_path):
         load_checkpoint(tmp_path / "absent.safetensors")
 
 
+def test_a_truncated_or_damaged_file_is_a_named_error(tmp_path):
+    path = save_checkpoint(tiny_backbone("dp"), tmp_path / "ok.safetensors")
+    data = path.read_bytes()
+    truncated = tmp_path / "truncated.safetensors"
+    truncated.write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="not a readable safetensors file"):
+        load_checkpoint(truncated)
+    meta = safetensors.safe_open(str(path), framework="pt").metadata()
+    tensors = safetensors.torch.load_file(str(path))
+    for key, text in meta.items():  # our metadata damaged, the safetensors header intact
+        damaged = tmp_path / "damaged.safetensors"
+        safetensors.torch.save_file(tensors, str(damaged), metadata={key: text[:-3]})
+        with pytest.raises(CheckpointError, match="metadata is not JSON"):
+            load_checkpoint(damaged)
+        safetensors.torch.save_file(tensors, str(damaged), metadata={key: "[1, 2]"})
+        with pytest.raises(CheckpointError, match="a JSON list, expected an object"):
+            load_checkpoint(damaged)
+
+
 def test_no_overwrite_unless_asked(tmp_path):
     path = save_checkpoint(tiny_backbone("wam"), tmp_path / "w.safetensors")
     before = path.read_bytes()

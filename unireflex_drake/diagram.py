@@ -152,7 +152,8 @@ def _add_reflex(builder, scenario: Scenario, station, policy, reflex: ReflexGRU,
     """The GRU reflex — its feedback ``FEEDBACK`` (both TCP poses, both gates) — and per arm
     its outputs into the VIC, as ``controllers.ablation`` says (``controllers_config.ABLATIONS``):
     x_reflex = the chunk's (possibly biased) pose target − [Δx; 0], F_ref and Φ_K as they come,
-    the gate's g and its contact force (the VIC bounds g·F_ref by it); the compositions are C++ systems (an Adder and MatrixGains)."""
+    the gate's g and its contact force (the VIC bounds g·F_ref by it); the compositions are C++
+    systems (an Adder and MatrixGains)."""
     controllers, faults = scenario.controllers, scenario.faults
     ablation, vic_params = controllers.ablation, controllers.vic
     gru = builder.AddSystem(GruReflex(reflex, controllers.reflex.period))

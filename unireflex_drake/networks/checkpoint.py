@@ -74,7 +74,14 @@ def read_safetensors(path: str | Path, key: str, version: int,
         raise CheckpointError(f"{path} is not a readable safetensors file: {error}") from None
     if raw is None:
         raise CheckpointError(f"{path} is a safetensors file but not a {what} (no {key!r} metadata)")
-    meta = json.loads(raw)
+    try:
+        meta = json.loads(raw)
+    except json.JSONDecodeError as error:
+        raise CheckpointError(f"{path}: its {key!r} metadata is not JSON ({error}); the file is "
+                              f"damaged") from None
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"{path}: its {key!r} metadata is a JSON {type(meta).__name__}, "
+                              f"expected an object")
     if meta.get("format_version") != version:
         raise CheckpointError(f"{path} has {what} format version {meta.get('format_version')!r}; "
                               f"this code reads version {version}")
