@@ -53,24 +53,10 @@ def _reflex(path: str, backbone_path: str):
     return load_reflex(path, _backbone(backbone_path))
 
 
-def episode_override(seed: int, duration: float, override: str = "", ablation: str = "none") -> str:
-    """One episode's scenario override: `override` (YAML) with its seed, duration and (unless
-    "none") ``controllers.ablation``."""
-    import yaml
-
-    extra = yaml.safe_load(override) if override else {}
-    if not isinstance(extra or {}, dict):
-        raise ValueError(f"--override must be a YAML mapping, got {override!r}")
-    extra = {**(extra or {}), "seed": seed, "duration": duration}
-    if ablation != "none":
-        extra["controllers"] = {**(extra.get("controllers") or {}), "ablation": ablation}
-    return yaml.safe_dump(extra, default_flow_style=True).strip()
-
-
 def _one(job: dict) -> dict:
     import torch
     torch.set_num_threads(1)
-    from unireflex_drake.evaluation import evaluate_episode
+    from unireflex_drake.evaluation import episode_override, evaluate_episode
     from unireflex_drake.scenario import load_scenario
 
     start = time.perf_counter()

@@ -54,3 +54,17 @@ def test_an_episode_saved_twice_is_refused(bench, tmp_path):
     a = _run(tmp_path / "a.json", [2000, 2001])
     with pytest.raises(ValueError, match=r"\('dp', 'peel_note', 2001, 'frozen'\) is in both"):
         bench.load_runs([a, _run(tmp_path / "b.json", [2001], diagram="frozen")])
+
+
+def test_an_episode_override_keeps_the_users_and_sets_seed_duration_ablation():
+    import yaml
+
+    from unireflex_drake.evaluation import episode_override
+
+    merged = yaml.safe_load(episode_override(2003, 12.0, "{controllers: {vic: {force_limit: 30}}}",
+                                             "no_force"))
+    assert merged == {"seed": 2003, "duration": 12.0,
+                      "controllers": {"vic": {"force_limit": 30}, "ablation": "no_force"}}
+    assert yaml.safe_load(episode_override(5)) == {"seed": 5}  # the scenario's own duration
+    with pytest.raises(ValueError, match="YAML mapping"):
+        episode_override(1, 1.0, "[1, 2]")

@@ -126,3 +126,20 @@ def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float
     center = (p + z * z / (2 * trials)) / denominator
     half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denominator
     return max(0.0, center - half), min(1.0, center + half)
+
+
+def episode_override(seed: int, duration: float | None = None, override: str = "",
+                     ablation: str = "none") -> str:
+    """One evaluation episode's scenario override: `override` (YAML) with its seed, its duration
+    (unless None: the scenario's own) and (unless "none") ``controllers.ablation``."""
+    import yaml
+
+    extra = yaml.safe_load(override) if override else {}
+    if not isinstance(extra or {}, dict):
+        raise ValueError(f"the override must be a YAML mapping, got {override!r}")
+    extra = {**(extra or {}), "seed": int(seed)}
+    if duration is not None:
+        extra["duration"] = float(duration)
+    if ablation != "none":
+        extra["controllers"] = {**(extra.get("controllers") or {}), "ablation": ablation}
+    return yaml.safe_dump(extra, default_flow_style=True).strip()

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .evaluation import contact_force, evaluate_episode_log, score_episode
+from .evaluation import contact_force, episode_override, evaluate_episode_log, score_episode
 from .station.bimanual_station import ARMS
 from .tasks import TASKS
 
@@ -56,8 +56,7 @@ def compare_episode(task: str, seed: int, kind: str = "dp", duration: float | No
     torch.set_num_threads(1)
     backbone = load_checkpoint(backbone_path or checkpoint_path(kind))
     reflex = load_reflex(reflex_path or reflex_checkpoint_path(kind), backbone)
-    override = f"{{seed: {int(seed)}" + (f", duration: {duration}" if duration else "") + "}"
-    scenario = load_scenario(f"{task}_demo", override=override)
+    scenario = load_scenario(f"{task}_demo", override=episode_override(seed, duration))
     return {"task": task, "seed": int(seed), "kind": kind,
             "frozen": run_one(scenario, backbone, None, progress),
             "unireflex": run_one(scenario, backbone, reflex, progress)}

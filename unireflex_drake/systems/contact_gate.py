@@ -260,15 +260,9 @@ class ContactGate(LeafSystem):
         inhibit = self._inhibit.HasValue(context) and self._inhibit.Eval(context)[0] > 0.5
         held = self._held.Eval(context)[0] if self._arming else 0.0
         wrench = self._wrench.Eval(context)
-        _, _, _, fx, fy, fz = w = wrench.tolist()
-        finite = (math.isfinite(w[0]) and math.isfinite(w[1]) and math.isfinite(w[2])
-                  and math.isfinite(fx) and math.isfinite(fy) and math.isfinite(fz))
+        finite, fx, fy, fz, r = _detection_signal(wrench.tolist(), held, self._held_weight,
+                                                  self._weights)
         if finite:
-            if held > 0.5:  # the load setting: what the hand holds weighs on the sensor
-                hx, hy, hz = self._held_weight
-                fx, fy, fz = fx - hx, fy - hy, fz - hz
-            wx, wy, wz = self._weights
-            r = math.hypot(wx * fx, wy * fy, wz * fz)
             force = discrete_state.get_mutable_vector(self._force_index).get_mutable_value()
             a = self._alpha
             force[0] += a * (fx - force[0])
@@ -276,7 +270,6 @@ class ContactGate(LeafSystem):
             force[2] += a * (fz - force[2])
         else:
             self._on_nonfinite_wrench(context, wrench)  # raises unless "hold"
-            r = math.nan
         g = _gate_step(self._constants, context.get_discrete_state(self._state_index).get_value(),
                        r, finite, inhibit, held, context.get_time(), self._arming,
                        discrete_state.get_mutable_vector(self._state_index).get_mutable_value())
@@ -349,6 +342,19 @@ def _gate_step(constants, x, r, finite, inhibit, held, t, arming, out):
     return smoothstep(s)
 
 
+def _detection_signal(w, held, held_weight, weights):
+    """(finite, fx, fy, fz, r) of a wrench `w` (6, a list): the force with the held load taken
+    out while `held` (the load setting: what the hand holds weighs on the sensor) and the
+    detection signal r = ‖diag(weights)·f‖ (Python's math.hypot; NaN where `w` is not finite)."""
+    _, _, _, fx, fy, fz = w
+    if not (math.isfinite(w[0]) and math.isfinite(w[1]) and math.isfinite(w[2])
+            and math.isfinite(fx) and math.isfinite(fy) and math.isfinite(fz)):
+        return False, fx, fy, fz, math.nan
+    if held > 0.5:
+        fx, fy, fz = fx - held_weight[0], fy - held_weight[1], fz - held_weight[2]
+    return True, fx, fy, fz, math.hypot(weights[0] * fx, weights[1] * fy, weights[2] * fz)
+
+
 def gate_trajectory(params: ContactGateParams, wrench: np.ndarray, held: np.ndarray,
                     held_weight=(0.0, 0.0, 0.0), t0: float = 0.0) -> np.ndarray:
     """(N,) g of an armed gate run offline over a logged `wrench` (N, 6) and grasp status
@@ -357,14 +363,8 @@ def gate_trajectory(params: ContactGateParams, wrench: np.ndarray, held: np.ndar
     gate = ContactGate(params, arming=True, held_weight=held_weight)
     x = gate.CreateDefaultContext().get_discrete_state(0).get_value().copy()
     out, g = np.empty(len(wrench)), 0.0
-    wx, wy, wz = gate._weights
-    hx, hy, hz = gate._held_weight
     for k, (w, h) in enumerate(zip(np.asarray(wrench, float), np.asarray(held, float))):
-        fx, fy, fz = w[3:].tolist()
-        finite = math.isfinite(fx) and math.isfinite(fy) and math.isfinite(fz)
-        if finite and h > 0.5:
-            fx, fy, fz = fx - hx, fy - hy, fz - hz
-        r = math.hypot(wx * fx, wy * fy, wz * fz) if finite else math.nan
+        finite, _, _, _, r = _detection_signal(w.tolist(), h, gate._held_weight, gate._weights)
         nxt = np.empty_like(x)
         value = _gate_step(gate._constants, x, r, finite, False, float(h), t0 + k * params.period,
                            True, nxt)
