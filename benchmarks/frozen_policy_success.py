@@ -15,7 +15,8 @@ limits, F-err against the task's target force (paper Eq. 8 over the engaged cont
 in Phase II. ``--override`` is a scenario override for every episode (disturbances, ranges,
 ``{controllers: {vic: {k_max: 2000}}}``); ``--ablations`` adds a diagram per named
 ``controllers.ablation`` (paper Table 2; Δ Phase II then against full UniReflex). ``--json`` saves every episode as it finishes (a
-killed run resumes from the same command: finished episodes are kept, never rerun) and writes
+killed run resumes from the same command: finished episodes are kept, never rerun; a killed
+worker costs only its episode's attempt) and writes
 the whole run at the end, never over an existing file; ``--load`` prints saved runs.
 """
 
@@ -26,7 +27,6 @@ import os
 import sys
 import time
 from collections import defaultdict
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from functools import lru_cache
 from pathlib import Path
 
@@ -35,6 +35,8 @@ from tqdm import tqdm
 
 from unireflex_drake.checkpoints import checkpoint_path, reflex_checkpoint_path
 from unireflex_drake.controllers_config import ABLATIONS
+from unireflex_drake.io import append_jsonl, read_jsonl
+from unireflex_drake.jobs import run_jobs
 from unireflex_drake.tasks import TASKS
 
 DIAGRAMS = ("frozen", "unireflex")
@@ -191,20 +193,25 @@ def main():
     partial = Path(f"{args.json}.partial.jsonl") if args.json else None
     done = []
     if partial is not None and partial.exists():  # resume: keep what finished
-        done = [json.loads(line) for line in partial.read_text().splitlines() if line.strip()]
+        done = read_jsonl(partial, repair=True)  # a line a kill cut short is not an episode
         finished = {(e["kind"], e["task"], e["seed"], e["diagram"]) for e in done}
         jobs = [j for j in jobs if (j["kind"], j["task"], j["seed"], j["diagram"]) not in finished]
         print(f"resuming: {len(done)} episodes already in {partial}, {len(jobs)} to go")
     start = time.perf_counter()
-    episodes = list(done)
-    with ProcessPoolExecutor(args.workers) as pool, tqdm(total=len(jobs), desc="rollouts") as bar:
-        for future in as_completed([pool.submit(_one, job) for job in jobs]):
-            episode = future.result()
-            episodes.append(episode)
+    episodes, lost = list(done), []
+    keyed = [((j["kind"], j["task"], j["seed"], j["diagram"]), (j,)) for j in jobs]
+    with tqdm(total=len(jobs), desc="rollouts") as bar:
+        for outcome in run_jobs(_one, keyed, args.workers):  # a killed worker's episode reruns
+            if not outcome.ok:  # _one never raises: its worker died on every attempt
+                lost.append(f"{outcome.key}: {outcome.crashed or outcome.error}")
+                continue
+            episodes.append(outcome.value)
             if partial is not None:
-                with partial.open("a") as f:  # one line per finished episode, flushed
-                    f.write(json.dumps(episode) + "\n")
+                append_jsonl(partial, outcome.value)  # one line per finished episode, on disk
             bar.update()
+    if lost:
+        sys.exit(f"{len(lost)} episode(s) lost to dead workers (not recorded; rerun the same "
+                 f"command to retry them): " + "; ".join(lost[:5]))
     wall = time.perf_counter() - start
     episodes.sort(key=lambda e: (e["kind"], e["task"], e["seed"], e["diagram"]))
     text = table(episodes)

@@ -12,6 +12,7 @@ import torch
 from backbone_fixtures import KINDS, TINY, one_torch_thread, random_obs, tiny_backbone  # noqa: F401
 from unireflex_drake.networks import (
     CheckpointError, load_checkpoint, load_into, make_backbone, read_checkpoint, save_checkpoint)
+from unireflex_drake.networks.checkpoint import write_safetensors
 
 # fp16 storage: sampled actions within this many action std of the fp32 model's (same seed).
 # Measured max: 2e-2 (DP: 20 DDIM steps amplify the rounding), 1e-3 (flow, wam).
@@ -84,13 +85,12 @@ def test_another_kind_or_width_is_refused_naming_both(tmp_path):
 def test_tensor_differences_are_named(tmp_path):
     model = tiny_backbone("flow")
     path = save_checkpoint(model, tmp_path / "ok.safetensors")
-    meta = safetensors.safe_open(str(path), framework="pt").metadata()
-    tensors = safetensors.torch.load_file(str(path))
+    meta, tensors = read_checkpoint(path)
     tensors.pop("final_norm.bias")
     tensors["extra.weight"] = torch.zeros(2)
     tensors["action_out_proj.weight"] = torch.zeros(20, 31)
-    bad = tmp_path / "bad.safetensors"
-    safetensors.torch.save_file(tensors, str(bad), metadata=meta)
+    bad = tmp_path / "bad.safetensors"  # consistent (its digest recomputed), but not this model's
+    write_safetensors(bad, "unireflex_backbone", meta, tensors)
     with pytest.raises(CheckpointError) as error:
         load_checkpoint(bad)
     message = str(error.value)

@@ -1,6 +1,7 @@
 """`unireflex collect`: job planning and resume rules, CLI errors, and Ray vs the local pool."""
 
 import os
+import time
 
 import numpy as np
 import pytest
@@ -9,6 +10,7 @@ from unireflex_drake.cli import main
 from unireflex_drake.collect import collect, episode_scenarios, plan
 from unireflex_drake.dataset import DatasetError, EpisodeStore, load
 from unireflex_drake.teleop.demonstration import EPISODE_FIELDS
+from worker_killer import WorkerKiller
 
 TASK = "wipe_incline"
 OVERRIDE = "{teleop: {passes: 1}}"
@@ -69,7 +71,9 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
         main(["collect", "--episodes", "3"])  # --task is required
 
 
-def test_ray_collects_the_same_episodes_as_the_local_pool(tmp_path):
+def test_ray_collects_the_same_episodes_as_the_local_pool_with_a_ray_worker_killed(tmp_path):
+    """A Ray worker SIGKILLed in the middle of an episode: Ray reruns that task and the dataset
+    is still bit-identical to the local pool's."""
     ray = pytest.importorskip("ray", reason="ray is not installed (pip install 'unireflex_drake[ray]')")
 
     local = collect(TASK, tmp_path / "local.zarr", episodes=2, workers=2, override=OVERRIDE,
@@ -79,12 +83,16 @@ def test_ray_collects_the_same_episodes_as_the_local_pool(tmp_path):
     assert not ray.is_initialized()
     ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1",
              log_to_driver=False)
+    started = time.monotonic()
+    killer = WorkerKiller(lambda: time.monotonic() - started > 1.0, ray_task="run_episode")
+    killer.start()
     try:
         remote = collect(TASK, tmp_path / "ray.zarr", episodes=2, override=OVERRIDE,
                          ray_address="auto", progress=False)
         assert ray.is_initialized()  # collect leaves a Ray it did not start running
     finally:
         ray.shutdown()
+    assert killer.killed is not None
     assert remote.written == ["000000", "000001"]
     assert len({r["worker_pid"] for r in remote.results} & {os.getpid()}) == 0
     a, b = load(tmp_path / "local.zarr", TASK, strict=True), load(tmp_path / "ray.zarr", TASK, strict=True)

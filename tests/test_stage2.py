@@ -4,6 +4,7 @@ checkpoint (round trip; another backbone or rate refused, named), and the CLI.""
 
 import numpy as np
 import pytest
+import safetensors.torch
 import torch
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
@@ -204,6 +205,22 @@ def test_latents_are_cached_and_keyed(trained, windows, monkeypatch, tmp_path):
     with pytest.raises(AssertionError, match="backbone ran"):  # another seed: another key
         cached_latents(backbone, windows.obs, windows.task, result.out.parent, config.seed + 1,
                        config.latent_batch_size, progress=False)
+    original, clean = path.read_bytes(), np.array(z)
+    damaged = bytearray(original)
+    damaged[len(damaged) // 2] ^= 4  # one bit of one latent
+    path.write_bytes(bytes(damaged))
+    with pytest.raises(ValueError, match=r"is damaged: the sha256 of its latents is [0-9a-f]{64}, the "
+                                         r"digest it was written with is [0-9a-f]{64}"):
+        cached_latents(backbone, windows.obs, windows.task, result.out.parent, config.seed,
+                       config.latent_batch_size, progress=False)
+    safetensors.torch.save_file({"z": torch.from_numpy(clean)}, str(path),
+                                metadata={latent_cache.CACHE_KEY: latent_cache.cache_key(
+                                    backbone, windows.obs, windows.task, config.seed,
+                                    config.latent_batch_size)})
+    with pytest.raises(AssertionError, match="backbone ran"):  # no digest (an older cache): a miss
+        cached_latents(backbone, windows.obs, windows.task, result.out.parent, config.seed,
+                       config.latent_batch_size, progress=False)
+    path.write_bytes(original)
 
 
 def test_metrics_and_plot(trained, windows, tmp_path):

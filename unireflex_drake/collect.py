@@ -7,7 +7,8 @@ Episode i of a job is scenario ``{task}_demo`` (with the job's YAML override) an
    scenario is skipped, a missing or partial one is (re)made, a complete one made from another
    scenario is an error (unless ``overwrite``);
 2. simulate: ``run_episode`` (the same function on both backends) in a spawn process pool, one
-   torch/OpenMP/BLAS thread per worker, or as Ray tasks when a Ray address is given;
+   torch/OpenMP/BLAS thread per worker, or as Ray tasks when a Ray address is given
+   (``jobs.run_jobs``: a killed worker's episode runs again, the others go on);
 3. write: only this (the parent) process writes, one whole episode at a time as results arrive,
    so an interrupt loses at most the episodes in flight and a rerun completes the rest.
 
@@ -17,19 +18,17 @@ its thread limits before any of them loads.
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import importlib.util
-import multiprocessing
 import os
-import signal
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .jobs import run_jobs, single_thread, worker_init
+
 DEFAULT_EPISODES = 200  # the paper's demonstrations per task
-_THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 
 
 @dataclass
@@ -58,19 +57,6 @@ class CollectReport:
     wall_s: float = 0.0
 
 
-def _single_thread() -> None:
-    """One compute thread in this process (a worker). The environment limits OpenMP/MKL/OpenBLAS
-    for whatever loads after this, torch included (its intra-op pool reads OMP_NUM_THREADS when
-    it is imported); a torch already loaded is set explicitly. Torch is not imported only to
-    be configured: the demonstrators do not use it, and importing it would cost each worker
-    ~1.6 s and ~180 MiB."""
-    for name in _THREAD_VARIABLES:
-        os.environ[name] = "1"
-    torch = sys.modules.get("torch")
-    if torch is not None and torch.get_num_threads() != 1:
-        torch.set_num_threads(1)
-
-
 def _jsonable(value):
     """`value` with numpy arrays and scalars (also inside dicts and lists) as JSON types."""
     import numpy as np
@@ -89,7 +75,7 @@ def _jsonable(value):
 def run_episode(index: int, scenario_yaml: str) -> EpisodeResult:
     """Simulates and labels one demonstration of the resolved scenario `scenario_yaml` (the
     per-episode function of both backends; it returns arrays and never touches the store)."""
-    _single_thread()
+    single_thread()
     import resource
 
     from pydrake.common.yaml import yaml_load_typed
@@ -99,7 +85,7 @@ def run_episode(index: int, scenario_yaml: str) -> EpisodeResult:
     from .teleop import run_demonstration
 
     scenario = yaml_load_typed(schema=Scenario, data=scenario_yaml, defaults=Scenario()).validate()
-    _single_thread()  # again, in case an import above brought torch in
+    single_thread()  # again, in case an import above brought torch in
     start = time.perf_counter()
     demo = run_demonstration(scenario, progress=False)
     wall = time.perf_counter() - start
@@ -175,81 +161,6 @@ def plan(store, task: str, scenarios: list[str], overwrite: bool = False
     return todo, kept, partial
 
 
-def _pool_worker_init() -> None:
-    """A pool worker: one thread, and Ctrl-C is the parent's to handle (it ends the workers)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _single_thread()
-
-
-def _terminate(pool: concurrent.futures.ProcessPoolExecutor) -> None:
-    """Ends the pool's workers now (a worker also runs the call queued behind its current one)."""
-    if hasattr(pool, "terminate_workers"):  # Python >= 3.14
-        pool.terminate_workers()
-        return
-    for process in list((getattr(pool, "_processes", None) or {}).values()):
-        if process.is_alive():
-            process.terminate()
-    pool.shutdown(wait=True, cancel_futures=True)
-
-
-def _local_results(jobs: list[tuple[int, str]], workers: int):
-    """Yields EpisodeResults from a spawn process pool (one thread per worker)."""
-    context = multiprocessing.get_context("spawn")
-    pool = concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context,
-                                                  initializer=_pool_worker_init)
-    finished = False
-    try:
-        futures = {pool.submit(run_episode, i, y): i for i, y in jobs}
-        for future in concurrent.futures.as_completed(futures):
-            try:
-                result = future.result()
-            except Exception as error:
-                raise RuntimeError(f"episode index {futures[future]} failed in a worker: "
-                                   f"{type(error).__name__}: {error}") from error
-            yield result
-        finished = True
-    finally:  # on an error or an interrupt (or the consumer stopping): end the workers
-        if finished:
-            pool.shutdown(wait=True)
-        else:
-            _terminate(pool)
-
-
-def _ray_results(jobs: list[tuple[int, str]], workers: int | None, address: str):
-    """Yields EpisodeResults from Ray tasks (at most `workers` in flight; default: the cluster's
-    CPUs). Connects with ``ray.init(address=...)`` unless this process already has Ray up."""
-    try:
-        import ray
-    except ImportError:
-        raise ValueError("--ray-address needs Ray: pip install 'unireflex_drake[ray]'") from None
-    started = not ray.is_initialized()
-    if started:
-        ray.init(address=address)
-    queue, pending = list(jobs), {}
-    try:
-        limit = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
-        remote = ray.remote(num_cpus=1)(run_episode)
-        while queue or pending:
-            while queue and len(pending) < limit:
-                i, y = queue.pop(0)
-                pending[remote.remote(i, y)] = i
-            done, _ = ray.wait(list(pending), num_returns=1)
-            i = pending.pop(done[0])
-            try:
-                yield ray.get(done[0])
-            except Exception as error:
-                raise RuntimeError(f"episode index {i} failed in a Ray task: "
-                                   f"{type(error).__name__}: {error}") from error
-    finally:  # on an error or an interrupt: stop what is still running
-        for ref in pending:
-            try:
-                ray.cancel(ref, force=True)
-            except Exception:  # already finished or gone
-                pass
-        if started:
-            ray.shutdown()
-
-
 def collect(task: str, out: str | Path, episodes: int = DEFAULT_EPISODES,
             workers: int | None = None, seed0: int = 0, override: str | None = None,
             ray_address: str | None = None, overwrite: bool = False,
@@ -279,27 +190,34 @@ def collect(task: str, out: str | Path, episodes: int = DEFAULT_EPISODES,
     if not todo:
         report.wall_s = time.perf_counter() - t0
         return report
-    jobs = [(i, scenarios[i]) for i in todo]
-    if ray_address is None:  # 2. simulate
-        results = _local_results(jobs, min(workers or _cpu_count(), len(jobs)))
-    else:
-        results = _ray_results(jobs, workers, ray_address)
+    jobs = [(i, (i, scenarios[i])) for i in todo]  # 2. simulate (a dead worker's episode reruns)
+    workers = min(workers or _cpu_count(), len(jobs)) if ray_address is None else workers
+    outcomes = run_jobs(run_episode, jobs, workers, ray_address=ray_address,
+                        initializer=worker_init)
     bar = tqdm(total=episodes, initial=len(kept), unit="episode", disable=not progress,
                desc=f"collect {task}", file=sys.stderr)
+    failed = []
     try:
-        for result in results:  # 3. write, in the parent only
+        for outcome in outcomes:  # 3. write, in the parent only
+            if not outcome.ok:
+                failed.append(f"{episode_id(outcome.key)}: {outcome.error or outcome.crashed}")
+                continue
+            result = outcome.value
             eid = episode_id(result.index)
             store.write_episode(task, eid, result.arrays, result.attrs, overwrite=overwrite)
             report.written.append(eid)
             report.results.append({
                 "id": eid, "seed": result.attrs["seed"], "sim_s": result.sim_s,
                 "wall_s": result.wall_s, "worker_max_rss_mib": result.worker_max_rss_mib,
-                "worker_pid": result.worker_pid})
+                "worker_pid": result.worker_pid, "attempts": outcome.attempts})
             bar.set_postfix_str(f"wrote {eid}", refresh=False)
             bar.update(1)
     finally:
         bar.close()
-        results.close()
+        outcomes.close()
+    if failed:
+        raise RuntimeError(f"{len(failed)} episode(s) failed ({len(report.written)} written, "
+                           f"kept; a rerun makes only the missing ones): " + "; ".join(failed[:5]))
     report.written.sort()
     report.wall_s = time.perf_counter() - t0
     return report

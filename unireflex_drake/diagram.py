@@ -13,6 +13,7 @@ from .networks.reflex_feedback import FEEDBACK, FEEDBACK_DIM
 from .networks.conditioning import OBS_DIM, PROPRIO_DIM, task_index
 from .scenario import Scenario
 from .station.bimanual_station import ARMS, BimanualStation, MakeBimanualStation, arm_base_pose
+from .systems.actuation_monitor import ActuationMonitor
 from .systems.chunk_policy import ChunkPolicy
 from .systems.contact_gate import ContactGate
 from .systems.faults import ReflexOutputFault, WrenchFault
@@ -255,7 +256,9 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None,
     (``scenario.faults``, off by default; ``systems/faults.py``) add ``wrench_fault`` (between the
     station's wrench and the gate, the VIC and the reflex), ``reflex_output_fault`` (between the
     GRU and that arm's VIC) or an ``OverrunChunkPolicy`` as ``chunk_policy``; their logs are
-    exported as ``faults.wrench``, ``faults.reflex_output`` and ``faults.policy_overrun``.
+    exported as ``faults.wrench``, ``faults.reflex_output`` and ``faults.policy_overrun``;
+    ``faults.monitor_actuation`` adds ``{arm}_actuation_monitor`` on each arm's torque, exported
+    as ``{arm}.actuation_monitor``.
 
     A trained reflex carries its deployment contract (``reflex_contract``: the rates, latency,
     chunk refresh, feedback layout and gate it was trained for); a scenario that differs is
@@ -326,6 +329,12 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None,
             for port in ("safety_status", "tank_energy"):
                 builder.ExportOutput(vic.GetOutputPort(port), f"{arm}.{port}")
         builder.ExportOutput(vic.GetOutputPort("torque"), f"{arm}.torque")
+        if faults.monitor_actuation:
+            monitor = builder.AddNamedSystem(f"{arm}_actuation_monitor", ActuationMonitor(
+                controllers.safety.joint_torque, controllers.safety.torque_rate,
+                scenario.station.time_step, name=f"{arm}_actuation_monitor"))
+            builder.Connect(vic.GetOutputPort("torque"), monitor.GetInputPort("torque"))
+            builder.ExportOutput(monitor.GetOutputPort("monitor"), f"{arm}.actuation_monitor")
         pose_target = pose_targets.get_output_port(a)
         if scenario.tcp_bias.enabled and scenario.tcp_bias.arm == arm:
             bias = builder.AddSystem(TcpBias(scenario.tcp_bias.sample(scenario.seed),

@@ -1,4 +1,5 @@
-"""Atomic file writes: a reader never sees half a file, and an interrupted write leaves none."""
+"""Atomic file writes (a reader never sees half a file, and an interrupted write leaves none)
+and append-only JSON-lines logs (an interrupted append is never read back as a record)."""
 
 import json
 import os
@@ -28,3 +29,37 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
 
 def atomic_write_json(path: str | Path, obj) -> Path:
     return atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+
+
+def append_jsonl(path: str | Path, record) -> None:
+    """Appends `record` as one JSON line and flushes it to disk (fsync): a finished record
+    survives a kill of this process right after the call returns."""
+    line = (json.dumps(record, allow_nan=True) + "\n").encode()
+    with open(path, "ab") as f:
+        f.write(line)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def read_jsonl(path: str | Path, repair: bool = False) -> list:
+    """The records of a JSON-lines file (``append_jsonl``). A last line without its newline
+    is a write a kill interrupted: it is not a record (never read back as data) and, with
+    `repair`, is cut off the file so that the next append starts a clean line. A damaged line
+    before the last raises ValueError naming the file and line: that is not an interruption."""
+    path = Path(path)
+    data = path.read_bytes() if path.exists() else b""
+    lines = data.split(b"\n")
+    torn = lines.pop()  # b"" when the file ends with a newline
+    records = []
+    for number, line in enumerate(lines, 1):
+        try:
+            records.append(json.loads(line))
+        except ValueError as error:
+            raise ValueError(f"{path}: line {number} is not a JSON record ({error}); the file "
+                             f"was damaged by something other than an interrupted append") from None
+    if torn and repair:
+        with open(path, "r+b") as f:
+            f.truncate(len(data) - len(torn))
+            f.flush()
+            os.fsync(f.fileno())
+    return records

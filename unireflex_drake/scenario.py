@@ -17,6 +17,7 @@ import yaml
 from pydrake.common.yaml import yaml_load, yaml_load_typed
 
 from .controllers_config import ControllersConfig
+from .scenario_limits import check_finite, check_ranges
 from .station.bimanual_station import StationConfig
 from .tasks import (TASKS, FlipChipBoxConfig, PeelNoteConfig, PlugChargerConfig, TaskLayout, WipeCurveConfig,
                     WipeInclineConfig)
@@ -58,7 +59,9 @@ class Scenario:
     faults: FaultConfig = field(default_factory=FaultConfig)
 
     def validate(self):
-        """Re-checks every field (YAML loading sets fields after construction)."""
+        """Re-checks every field (YAML loading sets fields after construction): NaN and inf
+        first, then each section's own checks, then every number's range (scenario_limits)."""
+        check_finite(self)
         if self.task not in TASKS:
             raise ValueError(f"scenario.task must be one of {sorted(TASKS)}, got {self.task!r}")
         if not self.duration > 0:
@@ -70,6 +73,7 @@ class Scenario:
             if dataclasses.is_dataclass(value):
                 value.__post_init__()
         self.controllers.check_against(self.station)
+        check_ranges(self)
         return self
 
 

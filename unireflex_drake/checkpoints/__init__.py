@@ -6,6 +6,20 @@ from pathlib import Path
 
 HERE = Path(__file__).parent
 
+# The content digests (``networks.checkpoint_digest.content_digest``) of the shipped files. They
+# predate the digest that checkpoints now carry inside, and rewriting megabytes of weights in git
+# history to add 64 characters is not worth it: a file without its own digest loads only if its
+# content is one of these (so a flipped bit in a shipped file is still found). A regenerated
+# checkpoint carries its digest inside; its entry here is then unused.
+SHIPPED_CONTENT_DIGESTS = {
+    "dp.safetensors": "b07192745d089328da1154ca7ea6937ee7c8b8c9fd624475cf6392680ed6891a",
+    "flow.safetensors": "4bc6c48e38f32201c671d4879965c90dabdac2002889c24ccdf355a4cf34d7ad",
+    "wam.safetensors": "fe2e663e0273c32d9173cc04a37f3341d984b0fb3356c1c9ad7e561a5bd3f6a5",
+    "reflex_dp.safetensors": "0a571f221d11ae02bbcb524037b6c9008e3bb13cfa9b2d9faa09deec99b0c920",
+    "reflex_flow.safetensors": "2848d1130f13a968121a0f18b1a1f6cd27b694b0f5a38c7c64647e97708db056",
+    "reflex_wam.safetensors": "d159f85becf3e12e53e170245fd41f6dfe31b2478035743cedfbde26975975df",
+}
+
 
 def checkpoint_path(kind: str) -> Path:
     """Where the shipped checkpoint of backbone `kind` (dp, flow, wam) lives."""
@@ -17,4 +31,4 @@ def reflex_checkpoint_path(kind: str) -> Path:
     return HERE / f"reflex_{kind}.safetensors"
 
 
-__all__ = ["checkpoint_path", "reflex_checkpoint_path"]
+__all__ = ["SHIPPED_CONTENT_DIGESTS", "checkpoint_path", "reflex_checkpoint_path"]

@@ -35,8 +35,9 @@ from pathlib import Path
 from typing import Iterable, Sequence
 
 import numpy as np
+import zarr
 
-from .store import EpisodeStore, array_digest
+from .store import MAX_SAMPLES, DatasetError, EpisodeStore, array_digest, dtype_problem, shape_problem
 
 ARMS = ("left", "right")  # axis 1 of every per-arm field (station.bimanual_station.ARMS)
 # Defaults of controllers.policy (ChunkPolicyConfig) and the backbones' horizon T_slow.
@@ -45,7 +46,7 @@ ACTION_PERIOD, EXECUTE_STEPS, HORIZON = 0.1, 8, 16
 STAGE2_FEEDBACK = ("x_slave",)
 
 
-class CorruptEpisodeError(Exception):
+class CorruptEpisodeError(DatasetError):
     """Raised by ``load(strict=True)``: names each bad episode and why."""
 
 
@@ -85,8 +86,9 @@ class Episode:
 def inspect_episode(group, fields: dict, keep: Iterable[str] | None = None
                     ) -> tuple[dict[str, np.ndarray] | None, str | None]:
     """Checks one episode group; returns (arrays of the `keep` fields, None) when whole, else
-    (None, the reason). Whole means: ``complete`` is set, every field is there with N samples and
-    its per-sample shape, matches its stored digest, and is finite."""
+    (None, the reason). Whole means: ``complete`` is set, every field is there with N samples
+    (0 <= N <= MAX_SAMPLES), its per-sample shape and its dtype (checked from the array's
+    metadata, before any data is read), matches its stored digest, and is finite."""
     attrs = dict(group.attrs)
     if attrs.get("complete") is not True:
         return None, "partial: no 'complete' flag (the write was interrupted)"
@@ -94,19 +96,34 @@ def inspect_episode(group, fields: dict, keep: Iterable[str] | None = None
         if key not in attrs:
             return None, f"metadata has no {key!r}"
     n = attrs["N"]
-    present = set(group.array_keys())
-    missing = [name for name in fields if name not in present]
+    if not (isinstance(n, int) and not isinstance(n, bool) and 0 <= n <= MAX_SAMPLES):
+        return None, f"metadata N = {n!r} is not a sample count in [0, {MAX_SAMPLES}]"
+    if not isinstance(attrs["digests"], dict):
+        return None, f"metadata 'digests' is a {type(attrs['digests']).__name__}, expected a mapping"
+    opened, missing = {}, []
+    for name in fields:
+        try:
+            opened[name] = group[name]
+        except KeyError:
+            missing.append(name)
+            continue
+        except Exception as error:  # a damaged zarr.json, a data type zarr does not know
+            return None, f"field {name!r} cannot be opened: {type(error).__name__}: {error}"
+        if not isinstance(opened[name], zarr.Array):
+            return None, f"field {name!r} is a {type(opened[name]).__name__}, expected an array"
     if missing:
         return None, f"missing field(s) {missing}"
     keep = set(fields if keep is None else keep)
     arrays = {}
     for name, shape in fields.items():
-        array = group[name]
+        array = opened[name]
+        if array.ndim == 0:
+            return None, f"field {name!r} has shape (), expected (N, ...) with N = {n}"
         if array.shape[0] != n:
             return None, f"field {name!r} has {array.shape[0]} samples, the episode has N = {n} (truncated)"
-        per_sample = list(array.shape[1:])
-        if (shape is None and len(per_sample) != 1) or (shape is not None and per_sample != shape):
-            return None, f"field {name!r} has per-sample shape {per_sample}, expected {shape}"
+        problem = shape_problem(name, list(array.shape[1:]), shape) or dtype_problem(name, array.dtype)
+        if problem:
+            return None, problem
         try:
             value = array[...]
         except Exception as error:  # an unreadable chunk

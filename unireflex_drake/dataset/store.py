@@ -49,6 +49,13 @@ ROOT_KEY = "unireflex_dataset"
 EPISODES = "episodes"
 # Samples per chunk along time (10 s at the 100 Hz fast rate); the other axes are whole.
 TIME_CHUNK = 1000
+# Every field is float64, except integer labels (the phase), which may also be int64; any
+# other dtype (int8, float32, bool, strings, objects) is refused on write and on load.
+INTEGER_FIELDS = frozenset({"phase"})
+# What a loader reads before it allocates: at most this many samples per episode (10⁴ s at the
+# 100 Hz fast rate; a demonstration lasts under a minute) and this width of a free-width field.
+MAX_SAMPLES = 1_000_000
+MAX_WIDTH = 10_000
 _ID = re.compile(r"^\d{6}$")
 
 
@@ -110,9 +117,36 @@ def array_digest(value: np.ndarray) -> str:
     return h.hexdigest()
 
 
+def field_dtypes(name: str) -> tuple[str, ...]:
+    """The dtypes field `name` may be stored with (INTEGER_FIELDS)."""
+    return ("int64", "float64") if name in INTEGER_FIELDS else ("float64",)
+
+
+def dtype_problem(name: str, dtype) -> str | None:
+    """"field 'x' has dtype int8, expected float64", or None where `dtype` is allowed."""
+    allowed = field_dtypes(name)
+    if isinstance(dtype, np.dtype) and dtype.name in allowed:
+        return None
+    return f"field {name!r} has dtype {dtype}, expected {' or '.join(allowed)}"
+
+
+def shape_problem(name: str, per_sample: list[int], shape: list | None) -> str | None:
+    """"field 'x' has per-sample shape [...], expected [...]", or None where it fits `shape`."""
+    if shape is None:
+        if len(per_sample) == 1 and per_sample[0] <= MAX_WIDTH:
+            return None
+        expected = f"[W] (one axis of any width W <= {MAX_WIDTH})"
+    elif per_sample == list(shape):
+        return None
+    else:
+        expected = str(list(shape))
+    return f"field {name!r} has per-sample shape {per_sample}, expected {expected}"
+
+
 def check_episode_arrays(arrays: Mapping[str, np.ndarray], spec: Mapping[str, list | None]) -> int:
     """Raises DatasetError unless `arrays` holds exactly the fields of `spec` with the right
-    per-sample shapes, one common length N and only finite values; returns N."""
+    per-sample shapes and dtypes (field_dtypes), one common length N and only finite values;
+    returns N."""
     missing, extra = sorted(set(spec) - set(arrays)), sorted(set(arrays) - set(spec))
     if missing or extra:
         raise DatasetError(f"episode arrays must be exactly the store's fields; missing {missing}, "
@@ -121,11 +155,18 @@ def check_episode_arrays(arrays: Mapping[str, np.ndarray], spec: Mapping[str, li
                for name in spec}
     if len(set(lengths.values())) != 1 or None in lengths.values():
         raise DatasetError(f"episode arrays must share one length N along axis 0, got {lengths}")
+    if next(iter(lengths.values())) > MAX_SAMPLES:
+        raise DatasetError(f"an episode has at most {MAX_SAMPLES} samples, got {lengths}")
     for name, shape in spec.items():
         actual = list(np.shape(arrays[name])[1:])
-        if (shape is None and len(actual) != 1) or (shape is not None and actual != shape):
+        if (shape is None and (len(actual) != 1 or actual[0] > MAX_WIDTH)) or (
+                shape is not None and actual != shape):
             raise DatasetError(f"field {name!r} has per-sample shape {actual}, the store expects "
-                               f"{'one axis of any width' if shape is None else shape}")
+                               f"{f'one axis of width <= {MAX_WIDTH}' if shape is None else shape}")
+    for name in spec:
+        problem = dtype_problem(name, np.asarray(arrays[name]).dtype)
+        if problem:
+            raise DatasetError(problem)
     for name in spec:
         value = np.asarray(arrays[name])
         if value.dtype.kind in "fc" and not np.isfinite(value).all():
@@ -210,14 +251,23 @@ class EpisodeStore:
     def episode_ids(self, task: str) -> list[str]:
         """Every episode id present for `task`, complete or not, sorted."""
         episodes = self._episodes(task)
-        return [] if episodes is None else sorted(k for k in episodes.group_keys() if _ID.match(k))
+        return [] if episodes is None else sorted(k for k in self._members(episodes, task) if _ID.match(k))
 
     def episode_group(self, task: str, eid: str):
         """The zarr group of one episode (KeyError if absent)."""
         episodes = self._episodes(task)
-        if episodes is None or eid not in episodes.group_keys():
+        if episodes is None or eid not in self._members(episodes, task):
             raise KeyError(f"no episode {eid!r} of task {task!r} in {self.path}")
         return episodes[eid]
+
+    def _members(self, episodes, task: str) -> list[str]:
+        """The episode groups' names; DatasetError if zarr cannot list them (a damaged zarr.json)."""
+        try:
+            return list(episodes.group_keys())
+        except Exception as error:
+            raise DatasetError(f"{self.path}: the episodes of task {task!r} cannot be listed, a "
+                               f"zarr.json under {self.path / task / EPISODES} is damaged: "
+                               f"{type(error).__name__}: {error}") from None
 
     def is_complete(self, task: str, eid: str) -> bool:
         """Whether the episode exists and its ``complete`` flag (written last) is set."""

@@ -8,7 +8,11 @@ safetensors metadata ``"unireflex_reflex"`` is JSON::
     {"format_version": 2, "dims": {...ReflexGRU constructor arguments...},
      "backbone": {"kind": "dp", "latent_dim": 64, "horizon": 16, "digest": "…"},
      "contract": {...ReflexGRU.contract: rates, latency, chunk refresh, feedback, gate...},
-     "parameter_dtype": "float16" | "float32", "num_parameters": N, "info": {...caller's...}}
+     "parameter_dtype": "float16" | "float32", "num_parameters": N, "info": {...caller's...},
+     "content_sha256": "…"}
+
+As for backbone checkpoints (checkpoint.py), ``content_sha256`` is required and verified on
+read, and the sizes in ``dims`` are checked against the tensors before a network is allocated.
 
 Format 2 is the reflex of ``Δx, F_ref, Φ_K`` outputs on the ``reflex_feedback.FEEDBACK``
 layout; a format-1 file (x_reflex outputs on a wrench/pose/velocity feedback) is refused,
@@ -18,16 +22,14 @@ named, with how to regenerate.
 from __future__ import annotations
 
 import hashlib
-import json
 from pathlib import Path
 from typing import Any, Mapping
 
-import safetensors.torch
 import torch
 
-from unireflex_drake.io import atomic_write_bytes
 from unireflex_drake.networks.checkpoint import (
-    CheckpointError, half_state_dict, load_tensors, read_safetensors)
+    CheckpointError, check_fit_before_building, half_state_dict, load_tensors, read_safetensors,
+    write_safetensors)
 from unireflex_drake.networks.reflex_gru import ReflexGRU
 
 FORMAT_KEY = "unireflex_reflex"
@@ -68,14 +70,13 @@ def save_reflex(reflex: ReflexGRU, backbone: torch.nn.Module, path: str | Path, 
             "backbone": describe_backbone(backbone), "contract": reflex.contract,
             "parameter_dtype": "float16" if half else "float32",
             "num_parameters": sum(p.numel() for p in reflex.parameters()), "info": dict(info or {})}
-    data = safetensors.torch.save(half_state_dict(reflex, half),
-                                  metadata={FORMAT_KEY: json.dumps(meta, sort_keys=True)})
-    return atomic_write_bytes(path, data)
+    return write_safetensors(path, FORMAT_KEY, meta, half_state_dict(reflex, half))
 
 
 def read_reflex(path: str | Path) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
     """(metadata, tensors) of a reflex checkpoint, without building the network."""
-    return read_safetensors(path, FORMAT_KEY, FORMAT_VERSION, "unireflex reflex checkpoint")
+    return read_safetensors(path, FORMAT_KEY, FORMAT_VERSION, "unireflex reflex checkpoint",
+                            required={"dims": dict, "backbone": dict, "contract": dict})
 
 
 def check_reflex_fits(meta: Mapping[str, Any], backbone: torch.nn.Module, path: str | Path,
@@ -108,14 +109,13 @@ def load_reflex(path: str | Path, backbone: torch.nn.Module | None = None,
     if backbone is not None:
         check_reflex_fits(meta, backbone, path, allow_other_weights)
     dims = meta["dims"]
-    if fast_steps_per_action is not None and abs(dims["fast_steps_per_action"] - fast_steps_per_action) > 1e-9:
-        raise CheckpointError(f"{path} was trained with {dims['fast_steps_per_action']:g} reflex steps "
+    check_fit_before_building(lambda: ReflexGRU(**dims), tensors, path,
+                              f"ReflexGRU of its metadata's sizes {dims}")
+    reflex = ReflexGRU(**dims)
+    if fast_steps_per_action is not None and abs(reflex.fast_steps_per_action - fast_steps_per_action) > 1e-9:
+        raise CheckpointError(f"{path} was trained with {reflex.fast_steps_per_action:g} reflex steps "
                               f"per action; the scenario's rates give {fast_steps_per_action:g} "
                               f"(controllers.policy.action_period / controllers.reflex.period)")
-    try:
-        reflex = ReflexGRU(**dims)
-    except (TypeError, ValueError) as error:
-        raise CheckpointError(f"{path}: its reflex sizes {dims} do not build a ReflexGRU: {error}") from None
     load_tensors(reflex, tensors, path)
-    reflex.contract = dict(meta.get("contract") or {})
+    reflex.contract = dict(meta["contract"])
     return reflex.eval()

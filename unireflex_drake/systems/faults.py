@@ -144,6 +144,9 @@ class FaultConfig:
     blowup_velocity: float = 100.0
     # Wall-clock limit of one episode [s] (0 = none): a slow-down ends it as "timeout".
     max_wall_time: float = 0.0
+    # Observe each arm's torque at every plant step (``actuation_monitor.ActuationMonitor``,
+    # exported as ``{arm}.actuation_monitor``): what a fault campaign checks.
+    monitor_actuation: bool = False
 
     def __post_init__(self):
         for part in (self.wrench, self.reflex_output, self.policy_overrun, self.contact_blowup):
@@ -152,6 +155,8 @@ class FaultConfig:
                self.blowup_velocity, "a speed > 0")
         _check(_is_number(self.max_wall_time) and self.max_wall_time >= 0, "max_wall_time",
                self.max_wall_time, "a time >= 0 s (0 = none)")
+        _check(isinstance(self.monitor_actuation, bool), "monitor_actuation",
+               self.monitor_actuation, "true/false")
 
     @property
     def any_injected(self) -> bool:

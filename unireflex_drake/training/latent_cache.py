@@ -5,7 +5,9 @@ keeps the hooked z (B, T_slow, H) of the final denoising/integration step (netwo
 in batches whose noise depends only on (seed, batch index). ``cached_latents`` stores the result
 in a safetensors file whose name carries a key over everything z depends on (the backbone's
 weights digest, the windows' observations and tasks, the seed and batch size), so Stage II epochs
-never run the backbone again and a changed input never reuses a stale cache.
+never run the backbone again and a changed input never reuses a stale cache. The file also
+holds the sha256 of z (``z_sha256``): a cache damaged since it was written is refused, naming
+both digests; one written before the digest existed is a cache miss (sampled again).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from unireflex_drake.networks.reflex_checkpoint import backbone_digest
 from unireflex_drake.training.seeds import derive_seed
 
 CACHE_KEY = "unireflex_latents"
+DIGEST_KEY = "z_sha256"
 
 
 def sample_latents(backbone: torch.nn.Module, obs: np.ndarray, task: np.ndarray, seed: int = 0,
@@ -60,13 +63,24 @@ def cached_latents(backbone: torch.nn.Module, obs: np.ndarray, task: np.ndarray,
     path = Path(cache_dir) / f"latents-{backbone.kind}-{key[:16]}.safetensors"
     shape = (len(obs), backbone.horizon, backbone.latent_dim)
     if path.is_file():
-        with safetensors.safe_open(str(path), framework="pt") as f:
-            stored = (f.metadata() or {}).get(CACHE_KEY)
-            z = f.get_tensor("z").numpy()
-        if stored == key and tuple(z.shape) == shape:
+        try:
+            with safetensors.safe_open(str(path), framework="pt") as f:
+                meta = f.metadata() or {}
+                z = f.get_tensor("z").numpy()
+        except safetensors.SafetensorError as error:
+            raise ValueError(f"{path} is not a readable latent cache ({error}); delete it to "
+                             f"resample") from None
+        if meta.get(CACHE_KEY) != key or tuple(z.shape) != shape or z.dtype != np.float32:
+            raise ValueError(f"{path} holds latents of another key, shape or dtype ({tuple(z.shape)} "
+                             f"{z.dtype} vs {shape} float32); delete it to resample")
+        if DIGEST_KEY in meta:
+            actual = array_digest(z)
+            if actual != meta[DIGEST_KEY]:
+                raise ValueError(f"{path} is damaged: the sha256 of its latents is {actual}, the "
+                                 f"digest it was written with is {meta[DIGEST_KEY]}; delete it to "
+                                 f"resample")
             return z, path
-        raise ValueError(f"{path} holds latents of another key or shape ({tuple(z.shape)} vs {shape}); "
-                         f"delete it to resample")
     z = sample_latents(backbone, obs, task, seed, batch_size, progress)
-    atomic_write_bytes(path, safetensors.torch.save({"z": torch.from_numpy(z)}, metadata={CACHE_KEY: key}))
+    atomic_write_bytes(path, safetensors.torch.save(
+        {"z": torch.from_numpy(z)}, metadata={CACHE_KEY: key, DIGEST_KEY: array_digest(z)}))
     return z, path

@@ -213,8 +213,16 @@ def _save_state(path: Path, step: int, fingerprint: dict, model, ema: EMA, optim
 
 
 def _load_state(path: Path, fingerprint: dict) -> dict:
-    state = torch.load(path, map_location="cpu", weights_only=True)
-    if state.get("format") != STATE_FORMAT or state.get("version") != STATE_VERSION:
+    """The training state at `path`, refused (ValueError) unless it is this run's. weights_only:
+    only tensors and plain containers are rebuilt, never an object that runs code."""
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # a truncated archive; a pickled object weights_only refuses
+        reason = (str(error).strip().splitlines() or [""])[0]
+        raise ValueError(f"{path} is not a readable Stage I training state ({type(error).__name__}: "
+                         f"{reason}); pass overwrite to start again") from None
+    if not isinstance(state, dict) or (state.get("format"), state.get("version")) != (
+            STATE_FORMAT, STATE_VERSION):
         raise ValueError(f"{path} is not a Stage I training state of version {STATE_VERSION}")
     theirs = json.loads(state["fingerprint"])
     differ = sorted(k for k in set(theirs) | set(fingerprint) if theirs.get(k) != fingerprint.get(k))
