@@ -4,6 +4,7 @@ and checked for the properties of ``unireflex_drake.fault_campaign`` (module doc
 
     python benchmarks/fault_campaign.py --episodes 1000 --workers 2 --out DIR
         [--seed 0] [--duration 8] [--max-wall-time 120] [--ray-address ADDR]
+    python benchmarks/fault_campaign.py --out DIR --summary-only
 
 Writes ``DIR/episodes.jsonl`` (one record per episode, appended as each finishes: a killed
 run resumes from the same command and reruns nothing finished), then ``DIR/summary.md`` (the
@@ -17,7 +18,7 @@ import sys
 from pathlib import Path
 
 from unireflex_drake.fault_campaign import run_campaign, summary
-from unireflex_drake.io import atomic_write_bytes, atomic_write_json
+from unireflex_drake.io import atomic_write_bytes, atomic_write_json, read_jsonl
 
 
 def main():
@@ -31,8 +32,14 @@ def main():
     parser.add_argument("--tasks", nargs="+", default=None)
     parser.add_argument("--ray-address", default=None)
     parser.add_argument("--out", required=True)
+    parser.add_argument("--summary-only", action="store_true",
+                        help="print the summary of the episodes already in OUT; run nothing")
     args = parser.parse_args()
     out = Path(args.out)
+    if args.summary_only:
+        records = {r["index"]: r for r in read_jsonl(out / "episodes.jsonl")}
+        print(summary([records[i] for i in sorted(records)]))
+        return
     result = run_campaign(out, args.episodes, args.workers, args.seed, args.duration,
                           args.max_wall_time, args.ray_address, args.tasks)
     text = summary(result["records"], result["crashed"])

@@ -57,6 +57,10 @@ def test_malformed_yaml_and_wrong_types(override, match):
     ("{faults: {reflex_output: {mode: nan, duration: 0}}}", r"reflex_output\.duration = 0"),
     ("{faults: {policy_overrun: {mode: late, chunk: 0}}}", r"policy_overrun\.chunk = 0; expected"),
     ("{faults: {blowup_velocity: -5}}", r"faults\.blowup_velocity = -5"),
+    ("{faults: {blowup_joint_velocity: 0}}", r"faults\.blowup_joint_velocity = 0\.0; expected a joint speed"),
+    ("{faults: {monitor_actuation: 1}}", r"monitor_actuation"),
+    ("{controllers: {vic: {nullspace_stiffness: -1.0}}}",
+     r"vic\.nullspace gains must be >= 0, got \(-1\.0, "),
 ])
 def test_out_of_range_values(override, match):
     refused(override, match)

@@ -192,6 +192,18 @@ def test_contact_blowup_ends_the_episode_cleanly(mode):
         assert "above faults.blowup_velocity = 100" in log.message
 
 
+def test_a_blown_up_held_object_is_caught_through_the_arm_that_holds_it():
+    """The held board ejected at 150 m/s: the grasp's constraint takes its velocity below
+    blowup_velocity within one step and passes it to the left arm (76 rad/s at a wrist joint,
+    30× the Panda's limit). The fault campaign found the episode that went on as "ok"."""
+    blowup = "{contact_blowup: {enabled: true, time: 0.1, object: board, speed: 150.0}"
+    log, _ = episode(blowup + "}", 0.3, reflex=False)
+    assert log.status == "sim_blowup" and log.end_time == pytest.approx(0.11)
+    assert "left arm joint" in log.message and "faults.blowup_joint_velocity = 20" in log.message
+    log, _ = episode(blowup + ", blowup_joint_velocity: 1000.0}", 0.3, reflex=False)
+    assert log.status == "ok"  # what the velocity rule alone saw
+
+
 def test_a_blown_up_episode_never_stops_a_process_pool():
     jobs = [("wipe_incline", "{faults: {contact_blowup: {enabled: true, time: 0.05}}}"),
             ("wipe_incline", "{faults: {contact_blowup: {enabled: true, time: 0.05, mode: nan}}}"),

@@ -329,7 +329,8 @@ def run_campaign(out: Path, episodes: int, workers: int, seed: int = 0, duration
 
 
 def summary(records: list[dict], crashed: int = 0) -> str:
-    """The Markdown summary: per fault kind (an episode counts under each of its kinds),
+    """The Markdown summary: per fault kind (an episode counts under each of its kinds), per
+    pair of fault families,
     episodes, statuses, trips by limit, violations, worst torque/rate ratio and force, the
     largest trip latency against its bound, the longest wall time; then the totals."""
     rows = defaultdict(list)
@@ -359,9 +360,15 @@ def summary(records: list[dict], crashed: int = 0) -> str:
     for kind in [*KINDS, "(none)"]:
         if rows.get(kind):
             lines.append(f"| {kind} | " + cell(rows[kind]))
-    pairs = [r for r in records if len(r["faults"]) == 2]
+    family = {kind: f for f, kinds in FAMILIES.items() for kind in kinds}
+    pairs = defaultdict(list)
+    for r in records:
+        if len(r["faults"]) == 2:
+            pairs[" + ".join(sorted(family[k] for k in r["faults"]))].append(r)
+    for name in sorted(pairs):
+        lines.append(f"| *{name}* | " + cell(pairs[name]))
     if pairs:
-        lines.append("| *two faults* | " + cell(pairs))
+        lines.append("| *two faults* | " + cell([r for group in pairs.values() for r in group]))
     lines.append("| **all** | " + cell(records))
     bad = sum(bool(r.get("violations")) for r in records)
     lines += ["", f"{len(records)} episodes returned a record; {crashed} lost to a worker that "

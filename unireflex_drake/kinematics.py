@@ -51,3 +51,24 @@ def solve_tcp_ik(plant: MultibodyPlant, context, tcp: Frame, X_WT: RigidTransfor
         q = np.clip(q + step, lower, upper)
     raise RuntimeError(f"TCP inverse kinematics did not converge: residual {err:.3g} > {tol:g} "
                        f"for target p={X_WT.translation().tolist()}")
+
+
+def solve_tcp_ik_from_starts(plant: MultibodyPlant, context, tcp: Frame, X_WT: RigidTransform,
+                             q_seed: np.ndarray, q_posture: np.ndarray | None = None,
+                             starts: int = 8, seed: int = 0, **kwargs) -> np.ndarray:
+    """``solve_tcp_ik`` from `q_seed`, then (if it does not converge: damped least squares is
+    local, and a wrist can wind the wrong way) from up to `starts` − 1 joint configurations drawn
+    uniformly within the limits (seeded: the same call gives the same answer). Raises
+    RuntimeError with the best residual when none converges: the pose is out of reach."""
+    lower, upper = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+    rng = np.random.default_rng(seed)
+    errors = []
+    for k in range(starts):
+        start = q_seed if k == 0 else rng.uniform(lower, upper)
+        try:
+            return solve_tcp_ik(plant, context, tcp, X_WT, start, q_posture, **kwargs)
+        except RuntimeError as error:
+            errors.append(str(error).split("residual ")[1].split(" ")[0])
+    raise RuntimeError(f"TCP inverse kinematics did not converge from {starts} starts (best "
+                       f"residual {min(errors, key=float)}) for target "
+                       f"p={X_WT.translation().round(4).tolist()}")

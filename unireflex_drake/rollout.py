@@ -162,8 +162,9 @@ def inject_contact_blowup(station, context, config) -> dict:
             "mode": config.mode}
 
 
-def _runaway(station, context, limit: float) -> str | None:
-    """Why the plant state is a blow-up (non-finite, or a velocity above `limit`), else None."""
+def _runaway(station, context, limit: float, joint_limit: float) -> str | None:
+    """Why the plant state is a blow-up (non-finite, a velocity above `limit`, or an arm joint
+    faster than `joint_limit`), else None."""
     plant = station.plant
     pc = plant.GetMyContextFromRoot(context)
     q, v = plant.GetPositions(pc), plant.GetVelocities(pc)
@@ -173,6 +174,13 @@ def _runaway(station, context, limit: float) -> str | None:
     if abs(v[i]) > limit:
         return (f"plant velocity {i} is {v[i]:.4g} at t={context.get_time():.3f}, above "
                 f"faults.blowup_velocity = {limit:g}")
+    for arm in ARMS:
+        qdot = plant.GetVelocities(pc, station.arm_instances[arm])
+        j = int(np.argmax(np.abs(qdot)))
+        if abs(qdot[j]) > joint_limit:
+            return (f"{arm} arm joint {j + 1} moves at {qdot[j]:.4g} rad/s at "
+                    f"t={context.get_time():.3f}, above faults.blowup_joint_velocity = "
+                    f"{joint_limit:g}")
     return None
 
 
@@ -237,7 +245,7 @@ def _rollout(diagram, duration, ports, faults, check_period, progress, grasp_tol
         except RuntimeError as error:  # a step (or a block seeing its state) failed
             status, message = "sim_blowup", f"{type(error).__name__}: {str(error).splitlines()[0]}"
             break
-        reason = _runaway(station, context, faults.blowup_velocity)
+        reason = _runaway(station, context, faults.blowup_velocity, faults.blowup_joint_velocity)
         if reason is not None:
             status, message = "sim_blowup", reason
             break

@@ -144,6 +144,7 @@ RANGES: tuple[tuple[str, Range | None], ...] = (
     ("flip_chip_box.rest_speed", _r(0, 10, "m/s")),
     ("faults.contact_blowup.speed", _r(0, 1e6, "m/s", open_lo=True)),
     ("faults.blowup_velocity", _r(0, 1e6, "m/s (rad/s)", open_lo=True)),
+    ("faults.blowup_joint_velocity", _r(0, 1e6, "rad/s", open_lo=True)),
     ("plug_charger.*", LENGTH),  # depths, clearances, heights, aim error
     ("peel_note.*", LENGTH),
     ("flip_chip_box.*", LENGTH),

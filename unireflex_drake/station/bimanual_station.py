@@ -15,7 +15,7 @@ from pydrake.systems.primitives import (Adder, ConstantVectorSource, Demultiplex
 from pydrake.common import RandomDistribution
 
 from ..kernels.serial_chain import serial_chain
-from ..kinematics import solve_tcp_ik
+from ..kinematics import solve_tcp_ik_from_starts
 from ..models.arm_plant import add_arm_with_hand, make_arm_control_plant
 from ..models.hand import HAND_COM, HAND_MASS, TCP_OFFSET
 from ..models.panda import READY_POSITIONS
@@ -288,8 +288,13 @@ class BimanualStation(Diagram):
         for arm in ARMS:
             arm_plant, tcp = make_arm_control_plant(arm_base_pose(self.config, arm))
             self._arm_chains[arm] = serial_chain(arm_plant, tcp).packed()
-            q = solve_tcp_ik(arm_plant, arm_plant.CreateDefaultContext(), tcp,
-                             layout.initial_tcp_poses[arm], READY_POSITIONS, READY_POSITIONS)
+            try:
+                q = solve_tcp_ik_from_starts(arm_plant, arm_plant.CreateDefaultContext(), tcp,
+                                             layout.initial_tcp_poses[arm], READY_POSITIONS,
+                                             READY_POSITIONS)
+            except RuntimeError as error:
+                raise UnreachableLayoutError(f"the {arm} arm cannot reach its start pose: "
+                                             f"{error}") from None
             self.plant.SetDefaultPositions(self.arm_instances[arm], q)
             self.initial_positions[arm] = q
 
@@ -357,14 +362,24 @@ class BimanualStation(Diagram):
         return next((g for g in self.layout.grasps if g.arm == arm and g.active_at_start), None)
 
 
+class UnreachableLayoutError(ValueError):
+    """A drawn task layout puts an arm's start pose out of its reach (no IK solution)."""
+
+
 def MakeBimanualStation(scenario, joint_pd: bool = False) -> BimanualStation:
     """Builds the station of `scenario` (a ``Scenario``), its task layout drawn from the
     scenario's seed, with the task's disturbance if enabled (its delay drawn from the seed too);
-    `joint_pd`: arms driven by the plant's joint PD (see BimanualStation)."""
+    `joint_pd`: arms driven by the plant's joint PD (see BimanualStation). A layout whose start
+    poses an arm cannot reach raises UnreachableLayoutError naming the task, seed and arm."""
     task_config = getattr(scenario, scenario.task)
     layout = make_task_layout(scenario.task, task_config, scenario.seed)
     disturbance = getattr(task_config, "disturbance", None)
     delay = np.random.default_rng([scenario.seed, 2]).uniform(*disturbance.delay) \
         if disturbance is not None else 0.0
-    return BimanualStation(scenario.station, layout, joint_pd,
-                           (disturbance, delay) if disturbance is not None else None)
+    try:
+        return BimanualStation(scenario.station, layout, joint_pd,
+                               (disturbance, delay) if disturbance is not None else None)
+    except UnreachableLayoutError as error:
+        raise UnreachableLayoutError(
+            f"{scenario.task}, seed {scenario.seed}: the layout drawn from this seed is out of "
+            f"reach ({error}); narrow the {scenario.task} ranges or skip this seed") from None

@@ -9,7 +9,7 @@ block's state (``fault_log``: [samples affected, first time, last time]) for the
 | wrench spikes | ``wrench: {mode: spike}`` | +``spike_force`` N along z for one plant step every ``spike_interval`` s | the gate's filter and debounce reject isolated spikes, and so does the safe stop's ``measurement_window`` (a one-step reading above ``safety.cartesian_force`` is a glitch, not a collision) |
 | inference overrun | ``policy_overrun: {mode: late / missing}`` | chunk ``chunk`` takes effect ``delay`` s after t + L, or never | the previous chunk keeps running (its last action held past T_slow); ``overrun_log`` of ``chunk_policy`` |
 | reflex NaN / out of range | ``reflex_output: {mode: nan / out_of_range}`` | the arm's x_reflex/F_ref/Φ_K NaN, or Φ_K = ``phi_value`` and ‖F_ref‖ = ``force_value`` | the VIC runs the Phase I law on NaN, clips Φ_K and F_ref, and trips the stop (``reflex_output``) while g > 0 |
-| contact blow-up | ``contact_blowup: {enabled: true}`` | at ``time`` the rollout gives ``object`` the velocity a solver blow-up leaves (``speed`` m/s, or NaN) | ``rollout.run_episode`` detects it (velocity above ``blowup_velocity``, a non-finite state, or an error from the step), ends the episode and reports ``sim_blowup`` — never raises |
+| contact blow-up | ``contact_blowup: {enabled: true}`` | at ``time`` the rollout gives ``object`` the velocity a solver blow-up leaves (``speed`` m/s, or NaN) | ``rollout.run_episode`` detects it (velocity above ``blowup_velocity``, an arm joint above ``blowup_joint_velocity``, a non-finite state, or an error from the step), ends the episode and reports ``sim_blowup`` — never raises |
 """
 
 
@@ -142,6 +142,11 @@ class FaultConfig:
     # A generalized velocity above this ends the episode as a simulator blow-up [m/s or rad/s]
     # (always checked by rollout.run_episode, injected or not).
     blowup_velocity: float = 100.0
+    # An arm joint faster than this also ends the episode as a blow-up [rad/s]: ~8× the
+    # Panda's joint speed limits (2.2–2.6 rad/s), which no motor reaches; a blown-up body held in
+    # a hand passes its velocity to the arm through the grasp's constraint (traced: a socket
+    # ejected at 217 m/s leaves itself below blowup_velocity and both arms at 24–36 rad/s).
+    blowup_joint_velocity: float = 20.0
     # Wall-clock limit of one episode [s] (0 = none): a slow-down ends it as "timeout".
     max_wall_time: float = 0.0
     # Observe each arm's torque at every plant step (``actuation_monitor.ActuationMonitor``,
@@ -153,6 +158,8 @@ class FaultConfig:
             part.__post_init__()
         _check(_is_number(self.blowup_velocity) and self.blowup_velocity > 0, "blowup_velocity",
                self.blowup_velocity, "a speed > 0")
+        _check(_is_number(self.blowup_joint_velocity) and self.blowup_joint_velocity > 0,
+               "blowup_joint_velocity", self.blowup_joint_velocity, "a joint speed > 0 rad/s")
         _check(_is_number(self.max_wall_time) and self.max_wall_time >= 0, "max_wall_time",
                self.max_wall_time, "a time >= 0 s (0 = none)")
         _check(isinstance(self.monitor_actuation, bool), "monitor_actuation",

@@ -48,6 +48,8 @@ class VicParams:
     coriolis_compensation: bool = True
 
     def __post_init__(self):
+        pairs = {"k_min/k_max": (self.k_min, self.k_max),
+                 "nullspace gains": (self.nullspace_stiffness, self.nullspace_damping)}
         checks = [
             (len(self.k_base) == 3 and min(self.k_base) >= 0, "k_base", "3 values >= 0"),
             (len(self.k_rotational) == 3 and min(self.k_rotational) >= 0, "k_rotational",
@@ -65,7 +67,7 @@ class VicParams:
         for ok, name, expected in checks:
             if not ok:
                 raise ValueError(f"vic.{name} must be {expected}, got "
-                                 f"{getattr(self, name, (self.k_min, self.k_max))}")
+                                 f"{pairs[name] if name in pairs else getattr(self, name)}")
 
 
 class ImpedanceLaw(LeafSystem):
