@@ -137,3 +137,23 @@ def test_a_dozen_episodes_survive_a_killed_worker_and_a_rerun_reruns_nothing(tmp
     assert "| **all** | 12 |" in summary(again["records"])
     with pytest.raises(ValueError, match="other settings"):
         run_campaign(tmp_path, 12, workers=2, seed=8, duration=1.5, progress=False)
+
+
+def test_ray_gives_the_local_pools_records(tmp_path):
+    """The same campaign on Ray and on the local pool: the same records, wall times aside."""
+    ray = pytest.importorskip("ray", reason="ray is not installed (pip install 'unireflex_drake[ray]')")
+    import os
+
+    local = run_campaign(tmp_path / "local", 3, workers=2, seed=11, duration=1.2, progress=False)
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    assert not ray.is_initialized()
+    ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1",
+             log_to_driver=False)
+    try:
+        remote = run_campaign(tmp_path / "ray", 3, workers=2, seed=11, duration=1.2,
+                              ray_address="auto", progress=False)
+    finally:
+        ray.shutdown()
+    timeless = lambda rs: [json.dumps({k: v for k, v in r.items() if "wall" not in k},
+                                      sort_keys=True) for r in rs]
+    assert timeless(remote["records"]) == timeless(local["records"])
