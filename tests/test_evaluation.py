@@ -19,11 +19,15 @@ def test_wilson_interval_matches_the_closed_form():
 
 
 def test_record_rollout_samples_every_check_and_the_grasp_status():
-    scenario = load_scenario("wipe_incline_demo")
+    # The untrained MLP's first chunk spins the left wrist to 33 rad/s within 20 ms (its torque
+    # clamped, but the plant models no motor speed limit): a state no Panda reaches, which the
+    # default rollout ends as sim_blowup (faults.blowup_joint_velocity). Sampling is tested here.
+    scenario = load_scenario("wipe_incline_demo", override="{faults: {blowup_joint_velocity: 1000}}")
     torch.manual_seed(0)
     diagram = MakeUniReflexDiagram(scenario, MlpChunkBackbone(obs_dim=35, latent_dim=8, widths=(16,)),
                                    None)
-    _, events, arrays = record_rollout(diagram, 0.2, ("keypoints_true", "right.tcp_pose"))
+    _, events, arrays = record_rollout(diagram, 0.2, ("keypoints_true", "right.tcp_pose"),
+                                       faults=scenario.faults)
     np.testing.assert_allclose(arrays["time"], np.arange(21) * 0.01, atol=1e-12)
     assert arrays["keypoints_true"].shape == (21, 15) and arrays["right.tcp_pose"].shape == (21, 9)
     # The left hand holds the board at the start; the untrained policy's gripper command (~0)

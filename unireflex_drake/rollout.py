@@ -76,13 +76,14 @@ def run_rollout(diagram, duration: float, check_period: float = 0.01, progress: 
 
 
 def record_rollout(diagram, duration: float, ports=(), check_period: float = 0.01,
-                   progress: bool = False, grasp_tolerance=(0.01, 0.1), seed: int | None = None
-                   ) -> tuple[Simulator, list[str], dict[str, np.ndarray]]:
+                   progress: bool = False, grasp_tolerance=(0.01, 0.1), seed: int | None = None,
+                   faults=None) -> tuple[Simulator, list[str], dict[str, np.ndarray]]:
     """``run_rollout`` that also samples `ports` (``resolve_port`` names) and the grasp status at
     every check: arrays ``time`` (N,), each port (N, size) and ``gripper`` (N, 2) (1 where that
     arm — left, right — holds an object), at t = 0, check_period, …, duration. Where
-    ``run_episode`` would end an episode early (a blow-up), this raises RuntimeError."""
-    simulator, log = _rollout(diagram, duration, ports, None, check_period, progress,
+    ``run_episode`` would end an episode early (a blow-up, by `faults`' limits: a
+    ``FaultConfig``, None for the defaults), this raises RuntimeError."""
+    simulator, log = _rollout(diagram, duration, ports, faults, check_period, progress,
                               grasp_tolerance, seed, None)
     if log.status != "ok":
         raise RuntimeError(f"rollout ended at t={log.end_time:.3f}: {log.status} ({log.message})")

@@ -145,7 +145,9 @@ class FaultConfig:
     # An arm joint faster than this also ends the episode as a blow-up [rad/s]: ~8× the
     # Panda's joint speed limits (2.2–2.6 rad/s), which no motor reaches; a blown-up body held in
     # a hand passes its velocity to the arm through the grasp's constraint (traced: a socket
-    # ejected at 217 m/s leaves itself below blowup_velocity and both arms at 24–36 rad/s).
+    # ejected at 217 m/s leaves itself below blowup_velocity and both arms at 24–36 rad/s). The
+    # plant models no motor speed limit, so an untrained policy's jerk (a wrist spun to 33 rad/s
+    # under its clamped torque) ends as sim_blowup too: a state no Panda reaches.
     blowup_joint_velocity: float = 20.0
     # Wall-clock limit of one episode [s] (0 = none): a slow-down ends it as "timeout".
     max_wall_time: float = 0.0
