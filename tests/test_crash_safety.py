@@ -45,17 +45,19 @@ def _wait_for(condition, process: subprocess.Popen, timeout: float = 300.0) -> N
 
 
 def _complete(path: Path) -> list[str]:
-    if not (path / "zarr.json").exists():
+    """The complete episode ids at `path` ([] while the driver is still creating the store)."""
+    try:
+        store = EpisodeStore(path, fields=EPISODE_FIELDS, mode="r")
+        return [e for e in store.episode_ids(TASK) if store.is_complete(TASK, e)] if (
+            TASK in store.tasks()) else []
+    except Exception:  # noqa: BLE001 - not yet a store (no zarr.json, or its attrs unwritten)
         return []
-    store = EpisodeStore(path, fields=EPISODE_FIELDS, mode="r")
-    return [e for e in store.episode_ids(TASK) if store.is_complete(TASK, e)] if (
-        TASK in store.tasks()) else []
 
 
 def test_collect_survives_a_killed_worker_then_a_killed_driver(tmp_path):
     out = tmp_path / "demos.zarr"
     driver = _start(["-c", "from unireflex_drake.cli import main; raise SystemExit(main())",
-                     "collect", "--task", TASK, "--episodes", "5", "--workers", "2",
+                     "collect", "--task", TASK, "--episodes", "8", "--workers", "2",
                      "--override", OVERRIDE, "--out", str(out), "--quiet"])
     killer = WorkerKiller(lambda: len(_complete(out)) >= 1, parent=driver.pid)
     killer.start()
@@ -63,13 +65,13 @@ def test_collect_survives_a_killed_worker_then_a_killed_driver(tmp_path):
     assert driver.poll() is None  # the run went on after its worker died
     _kill_session(driver)  # the driver and its workers, mid-episode
     before = _complete(out)
-    report = collect(TASK, out, episodes=5, workers=2, override=OVERRIDE, progress=False)
+    report = collect(TASK, out, episodes=8, workers=2, override=OVERRIDE, progress=False)
     assert report.skipped == before  # finished episodes kept as they were
-    assert sorted(report.written + report.skipped) == [f"{i:06d}" for i in range(5)]
+    assert sorted(report.written + report.skipped) == [f"{i:06d}" for i in range(8)]
     assert set(report.written).isdisjoint(report.skipped)  # none made twice
     dataset = load(out, TASK, strict=True)  # every episode complete and well-formed
-    assert [e.id for e in dataset.episodes] == [f"{i:06d}" for i in range(5)]
-    assert [e.seed for e in dataset.episodes] == list(range(5))
+    assert [e.id for e in dataset.episodes] == [f"{i:06d}" for i in range(8)]
+    assert [e.seed for e in dataset.episodes] == list(range(8))
 
 
 def test_the_evaluation_survives_a_killed_worker_then_a_killed_driver(tmp_path):
