@@ -185,7 +185,6 @@ def check_episode(record: dict, arrays: dict, scenario) -> dict:
     repeats per arm), ``trip_latency_s`` per checked trip, and per arm the maxima."""
     from .systems.actuation_monitor import NONFINITE, RATE_RATIO, STEPS, TORQUE_RATIO
 
-    dt = scenario.station.time_step
     t = np.asarray(arrays["time"])
     violations, latencies, arms = [], [], {}
     trips = record["trips"]
