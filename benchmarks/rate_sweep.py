@@ -2,7 +2,7 @@
 
     python benchmarks/rate_sweep.py [--task wipe_curve] [--rates 25 50 100 200 500]
         [--latencies 0.05 0.1 0.3] [--trials 6] [--episodes 40] [--epochs 20] [--workers 2]
-        [--out out/rate_sweep]
+        [--ray-address ADDR] [--out out/rate_sweep]
 
 A straight recipe (analysis/rate_sweep.py has the definitions):
 
@@ -12,22 +12,24 @@ A straight recipe (analysis/rate_sweep.py has the definitions):
 2. one reflex per rate, Stage II on those demonstrations over the shipped frozen DP backbone
    (``OUT/reflex_{rate}hz.safetensors``; kept if there);
 3. the trials — every rate at L = 0.1 s, every latency at 100 Hz and without a reflex — on
-   held-out seeds from 2000 with the task's disturbance on, on a process pool;
-4. ``OUT/rate_sweep.{json,md,png}``.
+   held-out seeds from 2000 (checked against the demonstrations' and checkpoints' seeds) with
+   the task's disturbance on: ``unireflex evaluate``'s ``rates`` suite, on a process pool or
+   Ray, resumable (``OUT/episodes.jsonl``);
+4. ``OUT/report.md``, ``OUT/rate_sweep.png``, ``OUT/episodes.csv``.
 """
 
 import argparse
 import math
 import os
-from concurrent.futures import ProcessPoolExecutor
+import sys
 from pathlib import Path
 
-from tqdm import tqdm
-
-from unireflex_drake.analysis.rate_sweep import markdown_table, run_trial, summarize, sweep_trials, write_report
+from unireflex_drake.analysis.rate_sweep import markdown_table, summarize
 from unireflex_drake.checkpoints import checkpoint_path
-
-NOMINAL_LATENCY, NOMINAL_RATE = 0.1, 100.0
+from unireflex_drake.evaluate.heldout import check_heldout
+from unireflex_drake.evaluate.report import rate_rows, write_report
+from unireflex_drake.evaluate.runner import run_specs
+from unireflex_drake.evaluate.suites import NOMINAL_RATE, SuitePlan, suite_specs
 
 
 def main():
@@ -41,6 +43,7 @@ def main():
     parser.add_argument("--epochs", type=int, default=20, help="Stage II epochs per reflex")
     parser.add_argument("--duration", type=float, default=12.0)
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    parser.add_argument("--ray-address", default=None, help="run the trials as Ray tasks there")
     parser.add_argument("--out", default="out/rate_sweep")
     args = parser.parse_args()
     if NOMINAL_RATE not in args.rates:
@@ -76,13 +79,18 @@ def main():
         reflexes[rate] = str(path)
     torch.set_num_threads(1)
 
-    # 3. the trials, 4. the report
-    trials = sweep_trials(args.task, backbone, reflexes, [None, *args.rates], args.latencies,
-                          args.trials, args.seed0, args.duration, NOMINAL_LATENCY, NOMINAL_RATE)
-    with ProcessPoolExecutor(args.workers) as pool:
-        results = list(tqdm(pool.map(run_trial, trials), total=len(trials), desc="trials"))
-    paths = write_report(results, out, NOMINAL_LATENCY, NOMINAL_RATE)
-    print(markdown_table(summarize(results)))
+    # 3. the trials (resumable: OUT/episodes.jsonl), 4. the report
+    plan = SuitePlan(trials=args.trials, seed0=args.seed0, duration=args.duration, kinds=("dp",),
+                     rate_reflexes=str(out), rate_task=args.task, rates=tuple(args.rates),
+                     latencies=tuple(args.latencies))
+    specs = suite_specs("rates", plan)
+    check_heldout([(s["task"], s["seed"]) for s in specs],
+                  [backbone, *reflexes.values()], store=store)
+    run = run_specs(specs, out, workers=args.workers, ray_address=args.ray_address)
+    if run["lost"]:
+        sys.exit(f"{len(run['lost'])} trial(s) lost to dead workers (rerun to retry): {run['lost'][:3]}")
+    paths = write_report(run["records"], out, header=f"Command: `{' '.join(sys.argv)}`")
+    print(markdown_table(summarize(rate_rows(run["records"]))))
     print("wrote", ", ".join(str(p) for p in paths.values()))
 
 

@@ -1,7 +1,7 @@
 """Long runs survive kill -9 (issue 18): a SIGKILLed pool worker costs only its episode's
 attempt, a SIGKILLed driver (and its workers) costs only the episodes in flight, and the same
 command resumes — nothing finished is lost or made twice, nothing half-written is read back.
-For ``unireflex collect`` and for the evaluation run (benchmarks/frozen_policy_success.py);
+For ``unireflex collect`` and for ``unireflex evaluate``;
 the fault campaign's are in test_fault_campaign.py, Ray's in test_jobs.py."""
 
 import json
@@ -75,11 +75,11 @@ def test_collect_survives_a_killed_worker_then_a_killed_driver(tmp_path):
 
 
 def test_the_evaluation_survives_a_killed_worker_then_a_killed_driver(tmp_path):
-    result = tmp_path / "eval.json"
-    partial = Path(f"{result}.partial.jsonl")
-    command = [str(ROOT / "benchmarks" / "frozen_policy_success.py"), "--kinds", "dp",
-               "--tasks", TASK, "--seeds", "6", "--duration", "0.6", "--workers", "2",
-               "--json", str(result)]
+    out = tmp_path / "eval"
+    partial = out / "episodes.jsonl"
+    command = ["-m", "unireflex_drake.cli", "evaluate", "--suite", "success", "--kinds", "dp",
+               "--tasks", TASK, "--trials", "3", "--duration", "0.6", "--workers", "2",
+               "--out", str(out)]
     lines = lambda: len(read_jsonl(partial)) if partial.exists() else 0
     driver = _start(command)
     killer = WorkerKiller(lambda: lines() >= 1, parent=driver.pid)
@@ -88,16 +88,18 @@ def test_the_evaluation_survives_a_killed_worker_then_a_killed_driver(tmp_path):
     assert driver.poll() is None
     _kill_session(driver)
     kept = read_jsonl(partial)
+    assert len(kept) < 6  # killed mid-run
     with partial.open("a") as f:  # as if the kill had come in the middle of a write
         f.write(json.dumps(kept[-1])[:40])
     rerun = subprocess.run([sys.executable, *command], cwd=ROOT, capture_output=True, text=True,
                            timeout=600)
     assert rerun.returncode == 0, rerun.stdout + rerun.stderr
     assert f"resuming: {len(kept)} episodes already" in rerun.stdout
-    episodes = json.loads(result.read_text())["episodes"]
-    assert sorted(e["seed"] for e in episodes) == list(range(2000, 2006))  # each once
+    episodes = read_jsonl(partial)
+    keys = [tuple(e["key"]) for e in episodes]
+    assert len(keys) == len(set(keys)) == 6  # each of 3 seeds × frozen / UniReflex once
+    assert sorted({e["seed"] for e in episodes}) == [2000, 2001, 2002]
     text = lambda e: json.dumps(e, sort_keys=True)  # (NaN != NaN as a number)
-    by_seed = {e["seed"]: text(e) for e in episodes}
-    assert all(by_seed[e["seed"]] == text(e) for e in kept)  # what finished is what was saved
-    assert not partial.exists()
+    assert [text(e) for e in episodes[:len(kept)]] == [text(e) for e in kept]  # kept as saved
+    assert (out / "report.md").exists() and (out / "episodes.csv").exists()
     assert pool_workers(os.getpid()) == []

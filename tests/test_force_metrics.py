@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from unireflex_drake.force_metrics import exerted_force, force_error, recovery_time
+from unireflex_drake.force_metrics import exerted_force, force_error, recovery_time_to_target
 
 
 def test_exerted_force_is_minus_the_sensed_force():
@@ -25,23 +25,22 @@ def test_force_error_is_the_l1_ratio_over_the_mask():
         force_error(measured[:2], reference)
 
 
-def test_recovery_time_waits_for_the_hold():
+def test_recovery_time_to_the_task_target_waits_for_the_hold():
     t = np.arange(0, 3, 0.01)
-    reference = np.tile([0.0, 0.0, 10.0], (len(t), 1))
-    measured = reference.copy()
-    measured[(t >= 1.0) & (t < 1.5), 2] = 20.0  # knocked out of the band at 1.0 s
-    measured[(t >= 1.6) & (t < 1.7), 2] = 10.0  # back for 0.1 s only: not a recovery
-    measured[(t >= 1.5) & (t < 1.6), 2] = 3.0
-    measured[(t >= 1.7) & (t < 1.9), 2] = 15.0
+    force = np.full(len(t), 10.0)  # the task's target: 10 N along its axis
+    force[(t >= 1.0) & (t < 1.5)] = 20.0  # knocked out of the band at 1.0 s
+    force[(t >= 1.6) & (t < 1.7)] = 10.0  # back for 0.1 s only: not a recovery
+    force[(t >= 1.5) & (t < 1.6)] = 3.0
+    force[(t >= 1.7) & (t < 1.9)] = 15.0
     # From 1.9 s on it stays at 10 N: T_rec = 0.9 s after the onset at 1.0 s.
-    assert recovery_time(t, measured, reference, onset=1.0) == pytest.approx(0.9, abs=1e-9)
-    assert recovery_time(t, reference, reference, onset=1.0) == 0.0  # never left the band
-    never = measured.copy()
-    never[t >= 1.0, 2] = 30.0
-    assert np.isnan(recovery_time(t, never, reference, onset=1.0))
-    late = measured.copy()
-    late[t >= 1.0, 2] = 30.0
-    late[t >= 2.9, 2] = 10.0  # enters the band 0.1 s before the record ends: unknown, not recovered
-    assert np.isnan(recovery_time(t, late, reference, onset=1.0))
+    assert recovery_time_to_target(t, force, 10.0, onset=1.0) == pytest.approx(0.9, abs=1e-9)
+    assert recovery_time_to_target(t, np.full(len(t), 11.9), 10.0, onset=1.0) == 0.0  # in ±20 %
+    assert np.isnan(recovery_time_to_target(t, np.full(len(t), -10.0), 10.0, onset=1.0))  # a pull
+    late = force.copy()
+    late[t >= 1.0] = 30.0
+    late[t >= 2.9] = 10.0  # enters the band 0.1 s before the record ends: unknown, not recovered
+    assert np.isnan(recovery_time_to_target(t, late, 10.0, onset=1.0))
     with pytest.raises(ValueError, match="increasing"):
-        recovery_time(t[::-1], measured, reference, onset=1.0)
+        recovery_time_to_target(t[::-1], force, 10.0, onset=1.0)
+    with pytest.raises(ValueError, match="target force must be > 0"):
+        recovery_time_to_target(t, force, 0.0, onset=1.0)

@@ -43,8 +43,8 @@ def _windows(episodes, kind="wam"):
 
 def test_windows_match_stage1_windows(episodes):
     data = _windows(episodes)
-    assert data.counts == {"plug_charger": {"episodes": 3, "windows": 360},
-                           "wipe_incline": {"episodes": 3, "windows": 360}}
+    assert data.counts == {"plug_charger": {"episodes": 3, "windows": 360, "seeds": [0, 1, 2]},
+                           "wipe_incline": {"episodes": 3, "windows": 360, "seeds": [0, 1, 2]}}
     ids = np.array([0, 5, 119, 359, 360, 700, 719])
     batch = data.batch(ids)
     assert batch["obs"].shape == (7, OBS_DIM) and batch["action"].shape == (7, 16, 20)

@@ -114,6 +114,10 @@ def test_stage2_trains_only_the_reflex(trained, checkpoints):
     meta, _ = read_reflex(result.out)
     assert meta["backbone"]["digest"] == backbone_digest(backbone)
     assert meta["info"]["test_metrics"]["all"]["contact_arm_samples"] > 0
+    # the training episodes' seeds, which an evaluation must not reuse (evaluate.heldout)
+    from unireflex_drake.evaluate.heldout import checkpoint_seeds
+    assert checkpoint_seeds(result.out) == meta["info"]["data"]["seeds"] and set(
+        meta["info"]["data"]["seeds"]) == {"wipe_incline", "plug_charger"}
     assert result.num_parameters == meta["num_parameters"]
     # the deployment contract: the scenario's rates, latency, refresh, feedback and gate
     contract = meta["contract"]

@@ -26,6 +26,14 @@
         Stage II: trains the reflex on top of the frozen backbone CKPT (only the reflex's
         parameters are optimised) on every task of PATH, caching the backbone's latents beside
         OUT; writes the best-validation reflex to OUT and prints its held-out test metrics.
+    unireflex evaluate --suite {success,ablations,recovery,rates,force_tracking,generalisation,all}
+                       --out DIR
+                       [--trials N] [--seed0 S] [--kinds ...] [--tasks ...] [--checkpoints DIR]
+                       [--rate-reflexes DIR] [--data STORE] [--workers W] [--ray-address ADDR]
+        The paper's evaluation on held-out seeds (refused if a checkpoint or STORE trained on
+        them): DIR/episodes.jsonl (one record per episode, resumable), DIR/episodes.csv,
+        DIR/report.md (Tables 1-3, Q4, each rate with n and a 95 % Wilson interval) and its
+        PNG figures.
     unireflex timing [--scenario NAME] [--override YAML] [--duration S] [--arm {left,right}]
                      [--window T0 T1] [--contact-at S | --no-contact] [--out DIR]
         Multirate timing analysis of the scenario's UniReflex diagram (untrained networks:
@@ -192,6 +200,30 @@ def _timing(args) -> int:
     return 0 if check.ok and all(l.matches for l in objects["latency"]) else 1
 
 
+def _evaluate(args) -> int:
+    from .evaluate import SuitePlan, evaluate
+
+    plan = SuitePlan(trials=args.trials, seed0=args.seed0, duration=args.duration,
+                     kinds=tuple(args.kinds), tasks=tuple(args.tasks),
+                     ablation_trials=args.ablation_trials, rate_trials=args.rate_trials,
+                     checkpoints=args.checkpoints, rate_reflexes=args.rate_reflexes)
+    try:
+        run = evaluate(args.suite, plan, args.out, workers=args.workers, ray_address=args.ray_address,
+                       data=args.data, command=" ".join(["unireflex", *sys.argv[1:]]),
+                       progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"unireflex evaluate: interrupted; finished episodes are kept in {args.out}: rerun "
+              f"the same command to finish", file=sys.stderr)
+        return 130
+    print(f"{len(run['records'])} episodes ({run['ran']} run now, {run['wall_s'] / 60:.1f} min); "
+          f"wrote " + ", ".join(str(p) for p in run["paths"].values()))
+    if run["lost"]:
+        print(f"unireflex evaluate: {len(run['lost'])} episode(s) lost to dead workers; rerun the "
+              f"same command to retry them", file=sys.stderr)
+        return 1
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="unireflex", description=__doc__.split("\n\n")[0])
     commands = parser.add_subparsers(dest="command", required=True)
@@ -281,6 +313,32 @@ def main(argv=None) -> int:
     timing.add_argument("--no-contact", action="store_true", help="no contact step in the record")
     timing.add_argument("--out", default="out/timing", help="output folder")
     timing.set_defaults(run=_timing)
+    from .evaluate.suites import ALL_TASKS, BACKBONES, SUITES
+
+    ev = commands.add_parser("evaluate", help="the paper's evaluation suites on held-out seeds")
+    ev.add_argument("--suite", nargs="+", required=True, choices=(*SUITES, "all"),
+                    help="success (Table 1), ablations (Table 2), recovery (Table 3), rates (Q4), "
+                         "force_tracking (the figure), generalisation (layouts beyond the "
+                         "demonstrations' ranges), or all")
+    ev.add_argument("--trials", type=int, default=50, help="seeds per cell (default 50)")
+    ev.add_argument("--ablation-trials", type=int, default=None, help="seeds per ablation cell")
+    ev.add_argument("--rate-trials", type=int, default=None, help="seeds per rate-sweep point")
+    ev.add_argument("--seed0", type=int, default=2000, help="the first seed (default 2000)")
+    ev.add_argument("--duration", type=float, default=12.0, help="episode length [s]")
+    ev.add_argument("--kinds", nargs="+", default=list(BACKBONES), choices=BACKBONES)
+    ev.add_argument("--tasks", nargs="+", default=list(ALL_TASKS), choices=ALL_TASKS)
+    ev.add_argument("--checkpoints", default=None,
+                    help="folder of {kind}.safetensors and reflex_{kind}.safetensors (default: shipped)")
+    ev.add_argument("--rate-reflexes", default=None,
+                    help="folder of reflex_{rate}hz.safetensors (the rates suite; "
+                         "benchmarks/rate_sweep.py makes them)")
+    ev.add_argument("--data", default=None,
+                    help="the dataset the checkpoints were trained on: its seeds are refused too")
+    ev.add_argument("--workers", type=int, default=2, help="worker processes (with Ray: tasks in flight)")
+    ev.add_argument("--ray-address", default=None, help="run the episodes as Ray tasks there")
+    ev.add_argument("--out", required=True, help="results folder (resumable: rerun to finish)")
+    ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    ev.set_defaults(run=_evaluate)
     args = parser.parse_args(argv)
     try:
         return args.run(args)

@@ -1,4 +1,5 @@
-"""Force-tracking metrics of a rollout: F-err (paper Eq. 8) and the recovery time T_rec.
+"""Force-tracking metrics of a rollout: F-err (paper Eq. 8) and the recovery time T_rec (to a
+task's target force).
 
 Forces are what the robot exerts on the environment, world frame (N, 3): the wrist sensor's
 compensated reading is the environment's force on the hand, so ``exerted_force(wrench) =
@@ -38,16 +39,24 @@ def force_error(measured: np.ndarray, reference: np.ndarray, mask: np.ndarray | 
     return float(np.abs(measured[mask] - reference[mask]).sum() / denominator) if denominator > 0 else float("nan")
 
 
-def recovery_time(time: np.ndarray, measured: np.ndarray, reference: np.ndarray, onset: float,
-                  band: float = 0.2, hold: float = 0.2) -> float:
-    """Seconds from the disturbance `onset` until ‖F_meas‖ is back within ±`band` of ‖F_ref‖ and
-    stays there for `hold` s; NaN if it never does within the record (not recovered)."""
-    measured, reference, _ = _check(measured, reference, None)
+def recovery_time_to_target(time: np.ndarray, force: np.ndarray, target: float, onset: float,
+                            band: float = 0.2, hold: float = 0.2) -> float:
+    """Seconds from `onset` until the (N,) `force` along a task's contact axis is within
+    ±`band`·`target` of the task's `target` force (> 0) and stays there `hold` s; NaN if never.
+    The same target for every controller: a row cannot pass by setting its own reference."""
+    force = np.asarray(force, float)
+    if force.ndim != 1 or not np.isfinite(force).all():
+        raise ValueError(f"force must be (N,) and finite, got shape {force.shape}")
+    if not (np.isfinite(target) and target > 0):
+        raise ValueError(f"target force must be > 0, got {target}")
+    return _first_hold(time, np.abs(force - target) <= band * target, onset, hold)
+
+
+def _first_hold(time: np.ndarray, inside: np.ndarray, onset: float, hold: float) -> float:
+    """Seconds from `onset` to the first entry into `inside` that lasts `hold` s (NaN if none)."""
     time = np.asarray(time, float)
-    if time.shape != (len(measured),) or np.any(np.diff(time) <= 0):
-        raise ValueError(f"time must be increasing with shape ({len(measured)},), got {time.shape}")
-    ref = np.linalg.norm(reference, axis=1)
-    inside = np.abs(np.linalg.norm(measured, axis=1) - ref) <= band * ref
+    if time.shape != inside.shape or np.any(np.diff(time) <= 0):
+        raise ValueError(f"time must be increasing with shape {inside.shape}, got {time.shape}")
     after = np.flatnonzero(time >= onset)
     for i in after:
         if not inside[i] or (i > after[0] and inside[i - 1]):

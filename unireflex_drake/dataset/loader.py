@@ -83,6 +83,12 @@ class Episode:
         return out
 
 
+def episode_seeds(episodes: Sequence[Episode]) -> list[int]:
+    """The sorted scenario seeds of `episodes` (those that record one): what a model trained on
+    them has seen, which an evaluation must not reuse."""
+    return sorted(int(e.attrs["seed"]) for e in episodes if "seed" in e.attrs)
+
+
 def inspect_episode(group, fields: dict, keep: Iterable[str] | None = None
                     ) -> tuple[dict[str, np.ndarray] | None, str | None]:
     """Checks one episode group; returns (arrays of the `keep` fields, None) when whole, else

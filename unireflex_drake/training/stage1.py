@@ -32,7 +32,7 @@ import torch
 from tqdm import tqdm
 
 from unireflex_drake.dataset import ACTION_PERIOD, HORIZON, EpisodeStore, Stage1Windows, load
-from unireflex_drake.dataset.loader import Episode
+from unireflex_drake.dataset.loader import Episode, episode_seeds
 from unireflex_drake.dataset.store import array_digest
 from unireflex_drake.io import atomic_write_bytes
 from unireflex_drake.networks.checkpoint import save_checkpoint
@@ -78,7 +78,8 @@ class MultiTaskWindows:
             last.append(firsts[k] + lengths[k] - 1)
             period.append(np.asarray(windows.period)[k])
             task.append(np.full(len(k), task_index(name, self.task_names)))
-            self.counts[name] = {"episodes": len(episodes[name]), "windows": len(k)}
+            self.counts[name] = {"episodes": len(episodes[name]), "windows": len(k),
+                                 "seeds": episode_seeds(episodes[name])}
         if not obs:
             raise ValueError("no episodes to train on")
         self.obs, self.actions = np.concatenate(obs), np.concatenate(act)

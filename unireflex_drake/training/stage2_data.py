@@ -37,7 +37,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from unireflex_drake.dataset import ACTION_PERIOD, HORIZON, EpisodeStore, Stage2Windows, load
-from unireflex_drake.dataset.loader import ARMS, Episode, samples_per
+from unireflex_drake.dataset.loader import ARMS, Episode, episode_seeds, samples_per
 from unireflex_drake.dataset.store import array_digest
 from unireflex_drake.networks.conditioning import TASK_NAMES, pad_observation, task_index
 from unireflex_drake.networks.reflex_feedback import FEEDBACK
@@ -162,6 +162,7 @@ class ReflexWindows:
     chunk_samples: int  # C / stride: fast steps one chunk is executed for before the next
     task_names: tuple[str, ...]
     digest: str
+    seeds: dict = dataclasses.field(default_factory=dict)  # task -> its episodes' scenario seeds
 
     def __len__(self) -> int:
         return len(self.obs)
@@ -182,12 +183,13 @@ class ReflexWindows:
         inference `latency` [s]. `masses`: task -> arm -> held mass [kg] (``held_masses``)."""
         parts: dict[str, list] = {k: [] for k in ("obs", "task", "pose0", "feedback", "target", "gate",
                                                    "phase", "mask", "split", "episode", "start", "time")}
-        strides = set()
+        strides, seeds = set(), {}
         for name in sorted(episodes, key=lambda n: task_index(n, task_names)):
             task_masses = (masses or {}).get(name) or held_masses(name)
             eps = [with_gates(e, gate, task_masses) for e in episodes[name]]
             if not eps:
                 continue
+            seeds[name] = episode_seeds(eps)
             ti = task_index(name, task_names)
             windows = Stage2Windows(eps, horizon=horizon, action_period=action_period,
                                     execute_steps=execute_steps, feedback=("x_slave", "gate"),
@@ -237,7 +239,7 @@ class ReflexWindows:
         for k in sorted(arrays):
             h.update(array_digest(arrays[k]).encode())
         return cls(**arrays, stride=stride, chunk_samples=C // stride, task_names=tuple(task_names),
-                   digest=h.hexdigest())
+                   digest=h.hexdigest(), seeds=seeds)
 
     @classmethod
     def from_store(cls, path: str | Path, gate, tasks: Sequence[str] | None = None,
@@ -301,4 +303,4 @@ class ReflexWindows:
             counts = per_task.setdefault(task, {s: 0 for s in SPLIT_NAMES})
             counts[SPLIT_NAMES[split]] += 1
         return {"windows": per_task, "steps": self.steps, "stride": self.stride,
-                "digest": self.digest}
+                "digest": self.digest, "seeds": self.seeds}
