@@ -3,15 +3,19 @@
     python benchmarks/demonstrator_success.py [--tasks T ...] [--seeds 100] [--workers 2]
 
 Seeds start at 1000 (held out from the demonstration seeds 0…); a demonstration that raises
-(e.g. an unreachable layout) counts as a failure and is listed with its error.
+(e.g. an unreachable layout) counts as a failure and is listed with its error. Runs on
+``jobs.run_jobs`` (a killed worker costs only its demonstration's attempt); rates with their
+95 % Wilson intervals.
 """
 
 import argparse
 import os
-from concurrent.futures import ProcessPoolExecutor
+import sys
 
 from tqdm import tqdm
 
+from unireflex_drake.evaluate.report import wilson
+from unireflex_drake.jobs import run_jobs, worker_init
 from unireflex_drake.tasks import TASKS
 
 
@@ -38,21 +42,28 @@ def main():
     parser.add_argument("--seed0", type=int, default=1000, help="first seed (held out from 0..)")
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     args = parser.parse_args()
-    jobs = [(t, args.seed0 + i) for t in args.tasks for i in range(args.seeds)]
+    jobs = [((t, args.seed0 + i), ((t, args.seed0 + i),)) for t in args.tasks for i in range(args.seeds)]
     results = {t: [] for t in args.tasks}
-    failures = []
-    with ProcessPoolExecutor(args.workers) as pool:
-        for task, seed, success in tqdm(pool.map(_one, jobs), total=len(jobs), desc="demos"):
+    failures, lost = [], []
+    with tqdm(total=len(jobs), desc="demos") as bar:
+        for outcome in run_jobs(_one, jobs, args.workers, initializer=worker_init):
+            if not outcome.ok:
+                lost.append(f"{outcome.key}: {outcome.crashed or outcome.error}")
+                continue
+            task, seed, success = outcome.value
             results[task].append(success)
             if not success["phase_II"]:
                 failures.append((task, seed, success))
-    print(f"\n{'task':16s} {'episodes':>8s} {'Phase I':>9s} {'Phase II':>9s}")
+            bar.update()
+    print(f"\n| task | demonstrations | Phase I | Phase II |\n|---|---|---|---|")
     for task, rows in results.items():
-        p1 = sum(r["phase_I"] for r in rows) / len(rows)
-        p2 = sum(r["phase_II"] for r in rows) / len(rows)
-        print(f"{task:16s} {len(rows):8d} {100 * p1:8.1f}% {100 * p2:8.1f}%")
+        count = lambda phase: int(sum(bool(r[phase]) for r in rows))
+        print(f"| {task} | {len(rows)} | {wilson(count('phase_I'), len(rows))} | "
+              f"{wilson(count('phase_II'), len(rows))} |")
     for task, seed, success in failures:
         print(f"failed: {task} seed {seed}: {success}")
+    if lost:
+        sys.exit(f"{len(lost)} demonstration(s) lost to dead workers: {lost[:3]}")
 
 
 if __name__ == "__main__":
