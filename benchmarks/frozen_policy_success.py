@@ -35,7 +35,7 @@ from unireflex_drake.controllers_config import ABLATIONS
 from unireflex_drake.evaluate.heldout import TrainingSeedError, check_heldout
 from unireflex_drake.evaluate.report import success_table as table
 from unireflex_drake.evaluate.runner import finished_records, run_specs
-from unireflex_drake.evaluate.suites import SuitePlan, episode_spec
+from unireflex_drake.evaluate.suites import SuitePlan, episode_spec, networks
 from unireflex_drake.tasks import TASKS
 
 ABLATION = "ablation:"  # diagram name prefix of an ablation's rows
@@ -93,14 +93,13 @@ def main():
                      "override:" + hashlib.sha256(args.override.encode()).hexdigest()[:8])
         specs = [episode_spec(plan, k, t, args.seed0 + i, d, override=args.override, condition=condition)
                  for k in args.kinds for t in args.tasks for i in range(args.seeds) for d in diagrams]
-        missing = sorted({p for s in specs for p in ([s["backbone"]] + ([s["reflex"]] if s["diagram"] != "frozen" else []))
-                          if not Path(p).exists()})
+        missing = sorted({p for s in specs for p in networks(s) if not Path(p).exists()})
         if missing:
             parser.error(f"no checkpoint at {missing} (python -m unireflex_drake.checkpoints.regenerate, "
                          f"regenerate_reflex)")
         try:
             check_heldout(sorted({(s["task"], s["seed"]) for s in specs}),
-                          sorted({p for s in specs for p in (s["backbone"], s["reflex"])}))
+                          sorted({p for s in specs for p in networks(s)}))
         except TrainingSeedError as error:
             parser.error(str(error))
         run = run_specs(specs, args.out, workers=args.workers, ray_address=args.ray_address)

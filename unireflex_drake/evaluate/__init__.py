@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-from .suites import SUITES, SuitePlan, plan_specs
+from .suites import SUITES, SuitePlan, networks, plan_specs
 
 
 def evaluate(suites: Sequence[str], plan: SuitePlan, out: str | Path, workers: int | None = 2,
@@ -34,7 +34,7 @@ def evaluate(suites: Sequence[str], plan: SuitePlan, out: str | Path, workers: i
 
     specs = plan_specs(suites, plan)
     check_heldout(sorted({(s["task"], s["seed"]) for s in specs}),
-                  sorted({p for s in specs for p in (s["backbone"], s["reflex"])}), store=data)
+                  sorted({p for s in specs for p in networks(s)}), store=data)
     start = time.perf_counter()
     run = run_specs(specs, out, workers=workers, ray_address=ray_address, progress=progress)
     header = (f"# UniReflex evaluation: {', '.join(suites)}\n\n"

@@ -106,6 +106,11 @@ def episode_spec(plan: SuitePlan, kind: str, task: str, seed: int, diagram: str,
             "condition": "nominal", "override": "", **extra}
 
 
+def networks(spec: dict) -> tuple[str, ...]:
+    """The checkpoints an episode runs: its backbone, and its reflex unless frozen."""
+    return (spec["backbone"],) + ((spec["reflex"],) if spec["diagram"] != "frozen" else ())
+
+
 def suite_specs(suite: str, plan: SuitePlan) -> list[dict]:
     """The episode specs of `suite` (module docstring)."""
     seeds = range(plan.seed0, plan.seed0 + plan.trials)
