@@ -32,13 +32,12 @@ import sys
 from pathlib import Path
 
 from unireflex_drake.controllers_config import ABLATIONS
+from unireflex_drake.evaluate.episode import ABLATION, DIAGRAMS
 from unireflex_drake.evaluate.heldout import TrainingSeedError, check_heldout
 from unireflex_drake.evaluate.report import success_table as table
 from unireflex_drake.evaluate.runner import finished_records, run_specs
 from unireflex_drake.evaluate.suites import SuitePlan, episode_spec, networks
 from unireflex_drake.tasks import TASKS
-
-ABLATION = "ablation:"  # diagram name prefix of an ablation's rows
 
 
 def load_runs(paths: list[str]) -> list[dict]:
@@ -87,7 +86,7 @@ def main():
             parser.error("--out DIR is required to run (or --load to print saved runs)")
         plan = SuitePlan(trials=args.seeds, seed0=args.seed0, duration=args.duration,
                          kinds=tuple(args.kinds), tasks=tuple(args.tasks), checkpoints=args.checkpoints)
-        diagrams = ("frozen", "unireflex") if args.compare else (("unireflex",) if args.reflex else ("frozen",))
+        diagrams = DIAGRAMS if args.compare else (("unireflex",) if args.reflex else ("frozen",))
         diagrams += tuple(f"{ABLATION}{name}" for name in args.ablations if name != "none")
         condition = ("nominal" if not args.override else
                      "override:" + hashlib.sha256(args.override.encode()).hexdigest()[:8])

@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from .diagram import MakeUniReflexDiagram
+from .diagram import OPTIONAL_STATION_OUTPUTS, MakeUniReflexDiagram
 from .rollout import EpisodeLog, run_episode
 from .tasks import TASKS
 
@@ -75,12 +75,15 @@ def score_episode(scenario, log: EpisodeLog) -> dict:
 
 
 def evaluate_episode_log(scenario, backbone, reflex=None, duration: float | None = None,
-                         ports=(), progress: bool = False) -> EpisodeLog:
-    """The EpisodeLog of one episode (``rollout.run_episode``), sampling SUCCESS_PORTS (and
-    ``task_state``) plus `ports`; ``log.layout`` is the station's task layout."""
-    diagram = MakeUniReflexDiagram(scenario, backbone, reflex)
-    extra = ("task_state",) if diagram.HasOutputPort("task_state") else ()
-    return run_episode(diagram, duration or scenario.duration, SUCCESS_PORTS + extra + tuple(ports),
+                         ports=(), progress: bool = False, allow_contract=()) -> EpisodeLog:
+    """The EpisodeLog of one episode (``rollout.run_episode``), sampling SUCCESS_PORTS, the
+    optional station outputs the diagram has (``task_state``, ``disturbance_scale``) and
+    `ports`; ``log.layout`` is the station's task layout. `allow_contract`: the reflex contract
+    keys the scenario may change on purpose (``MakeUniReflexDiagram``)."""
+    diagram = MakeUniReflexDiagram(scenario, backbone, reflex, allow_contract=tuple(allow_contract))
+    extra = tuple(n for n in OPTIONAL_STATION_OUTPUTS if diagram.HasOutputPort(n))
+    return run_episode(diagram, duration or scenario.duration,
+                       tuple(dict.fromkeys(SUCCESS_PORTS + extra + tuple(ports))),
                        faults=scenario.faults, progress=progress, seed=scenario.seed)
 
 

@@ -32,6 +32,7 @@ from functools import lru_cache
 import numpy as np
 
 KEY_FIELDS = ("kind", "task", "seed", "diagram", "condition")
+DIAGRAMS = ("frozen", "unireflex")
 ABLATION = "ablation:"  # diagram name prefix of an ablation
 TRACE_PERIOD = 0.01  # [s]
 RECOVERY_BAND, RECOVERY_HOLD = 0.2, 0.2  # ±20 % of the target force, held 0.2 s
@@ -75,9 +76,7 @@ def run_spec(spec: dict) -> dict:
 
 
 def _rollout(spec: dict) -> tuple[dict, dict | None]:
-    from ..diagram import MakeUniReflexDiagram
-    from ..evaluation import SUCCESS_PORTS, contact_force, episode_override, score_episode
-    from ..rollout import run_episode
+    from ..evaluation import contact_force, episode_override, evaluate_episode_log, score_episode
     from ..scenario import load_scenario
 
     diagram = spec["diagram"]
@@ -89,15 +88,12 @@ def _rollout(spec: dict) -> tuple[dict, dict | None]:
         period = scenario.controllers.reflex.period
         reflex = _reflex(spec["reflex"], spec["backbone"],
                          scenario.controllers.policy.action_period / period)
-    system = MakeUniReflexDiagram(scenario, _backbone(spec["backbone"]), reflex,
-                                  allow_contract=tuple(spec.get("allow_contract", ())))
     arm = _contact_arm(scenario)
-    ports = list(SUCCESS_PORTS) + [p for p in ("task_state", "disturbance_scale")
-                                   if system.HasOutputPort(p)]
+    ports = []
     if spec.get("trace"):
         ports += [f"{arm}_vic/gate"] + ([f"gru_reflex/{arm}.F_ref"] if reflex is not None else [])
-    log = run_episode(system, scenario.duration, tuple(dict.fromkeys(ports)),
-                      faults=scenario.faults, seed=scenario.seed)
+    log = evaluate_episode_log(scenario, _backbone(spec["backbone"]), reflex, ports=ports,
+                               allow_contract=spec.get("allow_contract", ()))
     result = score_episode(scenario, log)
     arrays = dict(log.arrays)
     force, engaged, target = contact_force(scenario, arrays, log.layout, log.held_masses)

@@ -17,10 +17,8 @@ from typing import Sequence
 
 import numpy as np
 
+from .episode import ABLATION, DIAGRAMS
 from .suites import ALL_TASKS, RECOVERY_CONDITIONS, SUSTAINED_TASKS
-
-DIAGRAMS = ("frozen", "unireflex")
-ABLATION = "ablation:"
 
 
 def wilson(k: int, n: int) -> str:

@@ -23,30 +23,32 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from .episode import ABLATION, DIAGRAMS
+
 SUITES = ("success", "ablations", "recovery", "rates", "force_tracking", "generalisation")
 BACKBONES = ("dp", "flow", "wam")
 ALL_TASKS = ("plug_charger", "wipe_incline", "wipe_curve", "peel_note", "flip_chip_box")
 SUSTAINED_TASKS = ("wipe_incline", "wipe_curve", "peel_note", "flip_chip_box")
-# condition -> (its tasks, the scenario override ({task} is the task's name), what T_rec counts from)
+# condition -> (its tasks, task -> its scenario override, what T_rec counts from)
 RECOVERY_CONDITIONS = {
     "disturbance": (("wipe_curve", "peel_note", "flip_chip_box"),
-                    "{{{task}: {{disturbance: {{enabled: true}}}}}}", "disturbance"),
+                    lambda task: {task: {"disturbance": {"enabled": True}}}, "disturbance"),
     "tcp_bias": (("wipe_incline", "wipe_curve", "plug_charger"),
-                 "{{tcp_bias: {{enabled: true}}}}", "contact"),
+                 lambda task: {"tcp_bias": {"enabled": True}}, "contact"),
 }
 RATE_TASK, NOMINAL_RATE, NOMINAL_LATENCY = "wipe_curve", 100.0, 0.1
 # Generalisation (beyond the paper): each task's layout drawn a little outside what its
 # demonstrations sampled — task -> (override, the range evaluated, the range trained on).
 GENERALISATION = {
-    "wipe_incline": ("{wipe_incline: {incline_deg: [25.0, 30.0]}}",
+    "wipe_incline": ({"wipe_incline": {"incline_deg": [25.0, 30.0]}},
                      "board incline 25–30°", "0–25°"),
-    "wipe_curve": ("{wipe_curve: {radius: [0.2, 0.25]}}",
+    "wipe_curve": ({"wipe_curve": {"radius": [0.2, 0.25]}},
                    "board radius 0.20–0.25 m", "0.25–0.60 m"),
-    "plug_charger": ("{plug_charger: {socket_yaw_deg: 20.0, socket_tilt_deg: 11.0}}",
+    "plug_charger": ({"plug_charger": {"socket_yaw_deg": 20.0, "socket_tilt_deg": 11.0}},
                      "socket yaw ±20°, tilt ±11°", "±15°, ±8°"),
-    "peel_note": ("{peel_note: {incline_deg: [15.0, 20.0]}}",
+    "peel_note": ({"peel_note": {"incline_deg": [15.0, 20.0]}},
                   "support incline 15–20°", "0–15°"),
-    "flip_chip_box": ("{flip_chip_box: {box_size: [0.13, 0.08, 0.045]}}",
+    "flip_chip_box": ({"flip_chip_box": {"box_size": [0.13, 0.08, 0.045]}},
                       "box 13 × 8 × 4.5 cm", "12 × 8 × 4 cm"),
 }
 
@@ -100,6 +102,13 @@ class SuitePlan:
         return str(Path(self.rate_reflexes) / f"reflex_{rate:g}hz.safetensors")
 
 
+def as_override(mapping: dict) -> str:
+    """A scenario override mapping as the one-line YAML an episode spec carries."""
+    import yaml
+
+    return yaml.safe_dump(mapping, default_flow_style=True, sort_keys=False, width=10**6).strip()
+
+
 def episode_spec(plan: SuitePlan, kind: str, task: str, seed: int, diagram: str, **extra) -> dict:
     return {"kind": kind, "backbone": plan.backbone(kind), "reflex": plan.reflex(kind),
             "task": task, "seed": seed, "duration": plan.duration, "diagram": diagram,
@@ -116,29 +125,28 @@ def suite_specs(suite: str, plan: SuitePlan) -> list[dict]:
     seeds = range(plan.seed0, plan.seed0 + plan.trials)
     if suite == "success":
         return [episode_spec(plan, k, t, s, d) for k in plan.kinds for t in plan.tasks for s in seeds
-                for d in ("frozen", "unireflex")]
+                for d in DIAGRAMS]
     if suite == "ablations":
         from ..controllers_config import ABLATIONS
 
         seeds = range(plan.seed0, plan.seed0 + (plan.ablation_trials or plan.trials))
-        diagrams = ("frozen", "unireflex", *(f"ablation:{a}" for a in sorted(ABLATIONS) if a != "none"))
+        diagrams = (*DIAGRAMS, *(f"{ABLATION}{a}" for a in sorted(ABLATIONS) if a != "none"))
         return [episode_spec(plan, "dp", t, s, d) for t in plan.tasks if t in SUSTAINED_TASKS
                 for s in seeds for d in diagrams]
     if suite == "recovery":
-        return [episode_spec(plan, k, t, s, d, condition=name, override=override.format(task=t),
-                      recovery=recovery)
+        return [episode_spec(plan, k, t, s, d, condition=name, override=as_override(override(t)),
+                             recovery=recovery)
                 for name, (tasks, override, recovery) in RECOVERY_CONDITIONS.items()
-                for k in plan.kinds for t in tasks if t in plan.tasks for s in seeds
-                for d in ("frozen", "unireflex")]
+                for k in plan.kinds for t in tasks if t in plan.tasks for s in seeds for d in DIAGRAMS]
     if suite == "rates":
         return _rate_specs(plan)
     if suite == "generalisation":
         return [episode_spec(plan, k, t, s, d, condition="generalisation",
-                             override=GENERALISATION[t][0])
-                for k in plan.kinds for t in plan.tasks for s in seeds for d in ("frozen", "unireflex")]
+                             override=as_override(GENERALISATION[t][0]))
+                for k in plan.kinds for t in plan.tasks for s in seeds for d in DIAGRAMS]
     if suite == "force_tracking":
         out = [episode_spec(plan, k, "peel_note", s, d, trace=i < plan.traced_seeds)
-               for k in plan.kinds for i, s in enumerate(seeds) for d in ("frozen", "unireflex")]
+               for k in plan.kinds for i, s in enumerate(seeds) for d in DIAGRAMS]
         if "dp" in plan.kinds:
             out.append(episode_spec(plan, "dp", "wipe_incline", plan.seed0, "unireflex", trace=True))
         return out
@@ -153,18 +161,18 @@ def _rate_specs(plan: SuitePlan) -> list[dict]:
     tasks, override, _ = RECOVERY_CONDITIONS["disturbance"]
     if plan.rate_task not in tasks:
         raise ValueError(f"the rate sweep needs a task with a disturbance {tasks}, got {plan.rate_task!r}")
-    disturbance = override.format(task=plan.rate_task)[1:-1]
     specs = []
     for rate, latency in sorted(points, key=lambda p: (p[0] or 0.0, p[1])):
-        controllers = f"policy: {{latency: {latency!r}}}"
+        controllers = {"policy": {"latency": latency}}
         if rate is not None:
-            controllers += f", reflex: {{period: {1.0 / rate!r}}}"
+            controllers["reflex"] = {"period": 1.0 / rate}
         name = f"rate_{'none' if rate is None else f'{rate:g}hz'}_L{latency:g}"
         for s in range(plan.seed0, plan.seed0 + (plan.rate_trials or plan.trials)):
             specs.append({**episode_spec(plan, "dp", plan.rate_task, s, "frozen" if rate is None else "unireflex",
-                                  condition=name, override=f"{{{disturbance}, controllers: {{{controllers}}}}}",
-                                  recovery="disturbance", rate=rate, latency=latency,
-                                  allow_contract=["latency"]),
+                                         condition=name, recovery="disturbance", rate=rate,
+                                         latency=latency, allow_contract=["latency"],
+                                         override=as_override({**override(plan.rate_task),
+                                                               "controllers": controllers})),
                           **({"reflex": plan.rate_reflex(rate)} if rate is not None else {})})
     return specs
 
