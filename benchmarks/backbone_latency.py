@@ -30,7 +30,7 @@ def main():
     args = parser.parse_args()
     torch.set_num_threads(1)
     latency = ChunkPolicyConfig().latency
-    print(f"{'kind':6s} {'source':22s} {'params':>8s} {'K':>3s} {'median ms':>10s} {'p90 ms':>8s} "
+    print(f"{'kind':8s} {'source':22s} {'params':>8s} {'K':>3s} {'median ms':>10s} {'p90 ms':>8s} "
           f"{'/ L':>6s}")
     for kind in BACKBONES:
         path = (checkpoint_path(kind) if args.checkpoints is None
@@ -47,7 +47,7 @@ def main():
         times = np.array(times[3:]) * 1e3  # the first calls warm up
         params = sum(p.numel() for p in model.parameters())
         source = path.name if path.exists() else "untrained (defaults)"
-        print(f"{kind:6s} {source:22s} {params / 1e6:7.2f}M {model.num_steps:3d} "
+        print(f"{kind:8s} {source:22s} {params / 1e6:7.2f}M {model.num_steps:3d} "
               f"{np.median(times):10.1f} {np.percentile(times, 90):8.1f} "
               f"{np.median(times) / 1e3 / latency:6.2f}")
 

@@ -7,7 +7,8 @@ episodes, runner and table; ``unireflex evaluate --suite success`` is the full T
         [--kinds dp flow wam] [--tasks ...] [--duration 12] [--workers 2] [--override YAML]
         [--ablations NAME ...] [--checkpoints DIR] [--ray-address ADDR] --out DIR
         [--markdown OUT.md]
-    python benchmarks/frozen_policy_success.py --load DIR_OR_JSON ... [--markdown OUT.md]
+    python benchmarks/frozen_policy_success.py --load DIR_OR_JSON ... [--seeds N --seed0 S]
+        [--markdown OUT.md]
 
 Seeds start at 2000 (the demonstrations use 0…79 — refused here, as is any seed a checkpoint
 records it trained on —, the demonstrator table 1000…, validation 2500…). Per (backbone, task)
@@ -21,7 +22,9 @@ named ``controllers.ablation`` (paper Table 2; Δ Phase II then against full Uni
 ``DIR/episodes.jsonl`` gets every episode as it finishes (a killed run resumes from the same
 command: finished episodes are kept, never rerun; a killed worker costs only its episode's
 attempt); ``--load`` prints the table of saved runs (result folders, or the JSON files of
-earlier runs in ``benchmarks/results``).
+earlier runs in ``benchmarks/results``; only seeds S … S + N − 1 if ``--seeds``/``--seed0`` are
+given), preceded by Phase II at a glance (every policy a column). The force-aware baselines
+(``--kinds forcevla tavla``) have no reflex: they run frozen only.
 """
 
 import argparse
@@ -34,9 +37,9 @@ from pathlib import Path
 from unireflex_drake.controllers_config import ABLATIONS
 from unireflex_drake.evaluate.episode import ABLATION, DIAGRAMS
 from unireflex_drake.evaluate.heldout import TrainingSeedError, check_heldout
-from unireflex_drake.evaluate.report import success_table as table
+from unireflex_drake.evaluate.report import phase_ii_matrix, success_table as table
 from unireflex_drake.evaluate.runner import finished_records, run_specs
-from unireflex_drake.evaluate.suites import SuitePlan, episode_spec, networks
+from unireflex_drake.evaluate.suites import BASELINES, SuitePlan, episode_spec, networks
 from unireflex_drake.tasks import TASKS
 
 
@@ -66,7 +69,7 @@ def main():
     mode.add_argument("--compare", action="store_true", help="frozen and UniReflex, same seeds")
     parser.add_argument("--kinds", nargs="+", default=["dp", "flow", "wam"])
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
-    parser.add_argument("--seeds", type=int, default=50)
+    parser.add_argument("--seeds", type=int, default=None, help="seeds per cell (default 50)")
     parser.add_argument("--seed0", type=int, default=2000)
     parser.add_argument("--duration", type=float, default=12.0)
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
@@ -80,14 +83,21 @@ def main():
                         help="print the table of saved runs instead of running")
     args = parser.parse_args()
     if args.load:
-        text = table(load_runs(args.load))
+        runs = load_runs(args.load)
+        if args.seeds is not None:
+            runs = [e for e in runs if args.seed0 <= e["seed"] < args.seed0 + args.seeds]
+        text = phase_ii_matrix(runs) + "\n\n" + table(runs)
     else:
+        args.seeds = 50 if args.seeds is None else args.seeds
         if args.out is None:
             parser.error("--out DIR is required to run (or --load to print saved runs)")
         plan = SuitePlan(trials=args.seeds, seed0=args.seed0, duration=args.duration,
                          kinds=tuple(args.kinds), tasks=tuple(args.tasks), checkpoints=args.checkpoints)
         diagrams = DIAGRAMS if args.compare else (("unireflex",) if args.reflex else ("frozen",))
         diagrams += tuple(f"{ABLATION}{name}" for name in args.ablations if name != "none")
+        cannot = sorted(set(args.kinds) & set(BASELINES))
+        if cannot and diagrams != ("frozen",):
+            parser.error(f"{cannot} have no reflex: run them without --reflex/--compare/--ablations")
         condition = ("nominal" if not args.override else
                      "override:" + hashlib.sha256(args.override.encode()).hexdigest()[:8])
         specs = [episode_spec(plan, k, t, args.seed0 + i, d, override=args.override, condition=condition)

@@ -19,6 +19,9 @@ TINY = {
     "flow": {"width": 32, "depth": 1, "heads": 2, "obs_tokens": 2},
     "wam": {"width": 32, "depth": 1, "heads": 2, "obs_tokens": 2, "obs_latent_dim": 8,
             "future_frames": 2, "frame_stride": 4},
+    # the force-aware baselines (networks/force_aware.py): π0-style widths, their own force input
+    "forcevla": {"width": 32, "depth": 1, "heads": 2, "obs_tokens": 2},
+    "tavla": {"width": 32, "depth": 1, "heads": 2, "obs_tokens": 2},
 }
 
 

@@ -15,8 +15,8 @@ from unireflex_drake.controllers_config import ABLATIONS
 from unireflex_drake.evaluate import SuitePlan, evaluate, plan_specs
 from unireflex_drake.evaluate.episode import _recovery, spec_key
 from unireflex_drake.evaluate.heldout import TrainingSeedError, check_heldout, checkpoint_seeds
-from unireflex_drake.evaluate.report import (ablation_table, generalisation_table, recovery_table,
-                                              success_table)
+from unireflex_drake.evaluate.report import (ablation_table, generalisation_table, phase_ii_matrix,
+                                              recovery_table, success_table)
 from unireflex_drake.evaluate.runner import run_specs
 from unireflex_drake.evaluate.suites import suite_specs
 from unireflex_drake.evaluation import episode_override
@@ -29,16 +29,18 @@ def _scenario(spec):
 
 
 def test_each_suite_draws_its_cells_and_their_scenarios_load(tmp_path):
-    plan = SuitePlan(trials=2, kinds=("dp", "wam"), rate_reflexes=str(tmp_path))
+    plan = SuitePlan(trials=2, kinds=("dp", "wam", "tavla"), rate_reflexes=str(tmp_path))
     success = suite_specs("success", plan)
-    assert len(success) == 2 * 5 * 2 * 2 and {s["seed"] for s in success} == {2000, 2001}
+    assert len(success) == 2 * 5 * 2 * 2 + 5 * 2 and {s["seed"] for s in success} == {2000, 2001}
+    # a force-aware baseline runs as it is (no reflex), in Table 1 and beyond it only
+    assert {s["diagram"] for s in success if s["kind"] == "tavla"} == {"frozen"}
     ablations = suite_specs("ablations", plan)
     assert {s["diagram"] for s in ablations} == {"frozen", "unireflex", *(
         f"ablation:{a}" for a in ABLATIONS if a != "none")}
     assert {s["task"] for s in ablations} == {"wipe_incline", "wipe_curve", "peel_note", "flip_chip_box"}
     assert {s["kind"] for s in ablations} == {"dp"}
     recovery = suite_specs("recovery", plan)
-    assert len(recovery) == 2 * (3 + 3) * 2 * 2
+    assert len(recovery) == 2 * (3 + 3) * 2 * 2 and "tavla" not in {s["kind"] for s in recovery}
     for spec in (next(s for s in recovery if s["condition"] == "disturbance" and s["task"] == "peel_note"),
                  next(s for s in recovery if s["condition"] == "tcp_bias")):
         scenario = _scenario(spec)
@@ -54,7 +56,7 @@ def test_each_suite_draws_its_cells_and_their_scenarios_load(tmp_path):
     assert scenario.controllers.policy.latency == pytest.approx(0.1)
     assert scenario.wipe_curve.disturbance.enabled and s25["reflex"].endswith("reflex_25hz.safetensors")
     beyond = suite_specs("generalisation", plan)
-    assert len(beyond) == 2 * 5 * 2 * 2 and {s["condition"] for s in beyond} == {"generalisation"}
+    assert len(beyond) == 2 * 5 * 2 * 2 + 5 * 2 and {s["condition"] for s in beyond} == {"generalisation"}
     wide = _scenario(next(s for s in beyond if s["task"] == "wipe_incline"))
     assert wide.wipe_incline.incline_deg == [25.0, 30.0]  # outside the demonstrations' 0–25°
     with pytest.raises(ValueError, match="--rate-reflexes"):
@@ -69,7 +71,8 @@ def test_each_suite_draws_its_cells_and_their_scenarios_load(tmp_path):
     assert len(keys) == len(set(keys))
     traced = [s for s in every if s.get("trace")]
     assert {(s["kind"], s["task"], s["seed"]) for s in traced} == {
-        ("dp", "peel_note", 2000), ("wam", "peel_note", 2000), ("dp", "wipe_incline", 2000)}
+        ("dp", "peel_note", 2000), ("wam", "peel_note", 2000), ("tavla", "peel_note", 2000),
+        ("dp", "wipe_incline", 2000)}
 
 
 def test_the_held_out_check_refuses_a_training_seed(tmp_path):
@@ -124,6 +127,10 @@ def test_the_tables_count_and_interval_each_cell():
                 for s in range(2000, 2004)]
     records += [_record("dp", "wipe_curve", s, "ablation:no_force", phase_II=float(s < 2002), F_err=0.4)
                 for s in range(2000, 2004)]
+    glance = phase_ii_matrix(records + [_record("tavla", "wipe_curve", s, "frozen", phase_II=float(s < 2002))
+                                        for s in range(2000, 2004)]).splitlines()
+    assert glance[0] == "| task | dp | dp + UniReflex | tavla (baseline) |"
+    assert glance[2] == "| wipe_curve | 1/4 (25 %) | **4/4 (100 %)** | 2/4 (50 %) |"
     rows = [[c.strip() for c in line.split("|")[1:-1]] for line in success_table(records).splitlines()[2:]]
     assert [r[2] for r in rows] == ["frozen", "unireflex", "ablation:no_force"]
     assert rows[0][5] == "1/4 25 % [5, 70]" and rows[1][6] == "+75" and rows[2][6] == "-50"
@@ -144,13 +151,14 @@ def test_the_tables_count_and_interval_each_cell():
 
 @pytest.fixture(scope="module")
 def every_suite(tmp_path_factory):
-    """`evaluate --suite all` on Wipe (Curve), DP, one 3 s trial (the rates suite with the
-    shipped reflex as its only, 100 Hz, reflex), then the same command again."""
+    """`evaluate --suite all` on Wipe (Curve), DP and the TA-VLA-style baseline, one 3 s trial
+    (the rates suite with the shipped reflex as its only, 100 Hz, reflex), then the same command
+    again."""
     out = tmp_path_factory.mktemp("evaluate")
     rates = out / "rate_reflexes"
     rates.mkdir()
     shutil.copy(reflex_checkpoint_path("dp"), rates / "reflex_100hz.safetensors")
-    plan = SuitePlan(trials=1, kinds=("dp",), tasks=("wipe_curve",), duration=3.0,
+    plan = SuitePlan(trials=1, kinds=("dp", "tavla"), tasks=("wipe_curve",), duration=3.0,
                      rate_reflexes=str(rates), rates=(100.0,), latencies=(0.1,))
     first = evaluate(["all"], plan, out / "report", workers=2, command="test", progress=False)
     again = evaluate(["all"], plan, out / "report", workers=2, command="test", progress=False)
@@ -160,12 +168,15 @@ def every_suite(tmp_path_factory):
 def test_every_suite_writes_a_well_formed_report(every_suite):
     out, first, _ = every_suite
     records = first["records"]
-    assert first["lost"] == [] and first["ran"] == len(records) == 21
+    # DP: 21 episodes; the baseline: Table 1, generalisation and Peel Note's force, frozen only
+    assert first["lost"] == [] and first["ran"] == len(records) == 21 + 3
+    assert {r["diagram"] for r in records if r["kind"] == "tavla"} == {"frozen"}
     assert all("error" not in r["result"] and r["result"]["phase_I"] in (0.0, 1.0) for r in records)
     text = (out / "report.md").read_text()
     for heading in ("## Table 1", "## Table 2", "## Table 3", "## Q4", "## Generalisation",
                     "## Force tracking"):
         assert heading in text
+    assert "| task | dp | dp + UniReflex | tavla (baseline) |" in text
     for figure in ("success.png", "recovery.png", "rate_sweep.png", "force_tracking.png"):
         assert (out / figure).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"]({figure})" in text
     rows = (out / "episodes.csv").read_text().splitlines()

@@ -15,7 +15,9 @@ from unireflex_drake.networks.checkpoint import CheckpointError, load_checkpoint
 from unireflex_drake.networks.reflex_checkpoint import load_reflex, read_reflex
 from unireflex_drake.networks.reflex_gru import REFLEX_SLICES
 from unireflex_drake.networks.conditioning import pad_observation
-from unireflex_drake.networks.registry import BACKBONES
+from unireflex_drake.force_signals import episode_signal
+from unireflex_drake.networks.force_aware import force_input
+from unireflex_drake.networks.registry import BACKBONES, FORCE_AWARE
 from unireflex_drake.rollout import run_episode
 from unireflex_drake.scenario import load_scenario
 from unireflex_drake.station.bimanual_station import MakeBimanualStation
@@ -39,23 +41,36 @@ def test_checkpoint_is_small_half_precision_and_of_its_kind(kind):
 
 @pytest.fixture(scope="module")
 def first_observations():
-    """task → (its station's observation at t = 0 of seed 7, left hand holds at start)."""
+    """task → (its station's observation at t = 0 of seed 7, left hand holds at start, the
+    station's wrench and state then (what a force-aware baseline's force history starts from))."""
     out = {}
     for task in TASKS:
         station = MakeBimanualStation(load_scenario(f"{task}_demo", override="{seed: 7}"))
         context = station.CreateDefaultContext()
         holds = any(g.arm == "left" and g.active_at_start for g in station.layout.grasps)
-        out[task] = station.GetOutputPort("observation").Eval(context), holds
+        logged = {name: np.stack([station.GetOutputPort(f"{arm}.{name}").Eval(context)
+                                  for arm in ("left", "right")])[None] for name in ("wrench", "state")}
+        out[task] = station.GetOutputPort("observation").Eval(context), holds, logged
     return out
+
+
+def _first_input(model, obs, logged) -> torch.Tensor:
+    """(1, obs_dim): the padded observation, and a force-aware model's force history at rest
+    (its first sample repeated, as in the loop)."""
+    x = pad_observation(obs)
+    force = force_input(model)
+    if force is not None:
+        x = np.concatenate([x, np.tile(episode_signal(force.signal, logged)[0], force.history)])
+    return torch.as_tensor(x, dtype=torch.float32)[None]
 
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_trained_policies_start_where_the_demonstrations_start(kind, first_observations):
     torch.set_num_threads(1)
     model = load_checkpoint(checkpoint_path(kind))
-    for task, (obs, left_holds) in first_observations.items():
-        padded = torch.as_tensor(pad_observation(obs), dtype=torch.float32)[None]
-        actions, z = model.sample_chunk(padded, torch.Generator().manual_seed(0), task=task)
+    for task, (obs, left_holds, logged) in first_observations.items():
+        actions, z = model.sample_chunk(_first_input(model, obs, logged),
+                                        torch.Generator().manual_seed(0), task=task)
         first = actions[0, 0].numpy()
         assert np.all(np.isfinite(first)) and z.shape == (1, model.horizon, model.latent_dim)
         # the observation ends [left TCP pose (9), right TCP pose (9), grasp status (2)]
@@ -68,11 +83,12 @@ def test_trained_policies_start_where_the_demonstrations_start(kind, first_obser
 
 
 # --- the shipped reflexes (Stage II on each shipped backbone) ----------------------------------
-REFLEX_KINDS = [k for k in BACKBONES if reflex_checkpoint_path(k).exists()]
+REFLEXED = [k for k in BACKBONES if k not in FORCE_AWARE]  # the baselines run without one
+REFLEX_KINDS = [k for k in REFLEXED if reflex_checkpoint_path(k).exists()]
 
 
 def test_every_reflex_is_shipped():
-    assert REFLEX_KINDS == list(BACKBONES), f"missing: {set(BACKBONES) - set(REFLEX_KINDS)}"
+    assert REFLEX_KINDS == REFLEXED, f"missing: {set(REFLEXED) - set(REFLEX_KINDS)}"
 
 
 @pytest.mark.parametrize("kind", REFLEX_KINDS)
@@ -90,7 +106,7 @@ def test_reflex_belongs_to_its_backbone_and_holds_still_at_rest(kind, first_obse
     reflex = load_reflex(path, backbone, fast_steps_per_action=10)
     assert reflex.contract["feedback"] == [list(f) for f in FEEDBACK]
     assert reflex.contract["x_reflex"] == X_REFLEX
-    for task, (obs, _) in first_observations.items():
+    for task, (obs, _, _) in first_observations.items():
         padded = torch.as_tensor(pad_observation(obs), dtype=torch.float32)[None]
         _, z = backbone.sample_chunk(padded, torch.Generator().manual_seed(0), task=task)
         pose = torch.as_tensor(obs[-20:-2], dtype=torch.float32)[None]  # both TCP poses

@@ -261,8 +261,9 @@ def main(argv=None) -> int:
     coll.add_argument("--quiet", action="store_true", help="no progress bar")
     coll.set_defaults(run=_collect)
     train = commands.add_parser("train-backbone", help="Stage I: train a frozen backbone")
-    train.add_argument("--kind", required=True, choices=("dp", "flow", "wam"),
-                       help="dp: DP-style U-Net; flow: π0-style expert; wam: world-action model")
+    train.add_argument("--kind", required=True, choices=("dp", "flow", "wam", "forcevla", "tavla"),
+                       help="dp: DP-style U-Net; flow: π0-style expert; wam: world-action model; "
+                            "forcevla, tavla: the force-aware baselines (networks/force_aware.py)")
     train.add_argument("--data", required=True, help="the demonstration store (every task in it)")
     train.add_argument("--out", required=True, help="the checkpoint to write (.safetensors)")
     train.add_argument("--steps", type=int, default=20000, help="optimiser steps (default 20000)")
@@ -313,7 +314,7 @@ def main(argv=None) -> int:
     timing.add_argument("--no-contact", action="store_true", help="no contact step in the record")
     timing.add_argument("--out", default="out/timing", help="output folder")
     timing.set_defaults(run=_timing)
-    from .evaluate.suites import ALL_TASKS, BACKBONES, SUITES
+    from .evaluate.suites import ALL_TASKS, BACKBONES, BASELINES, SUITES
 
     ev = commands.add_parser("evaluate", help="the paper's evaluation suites on held-out seeds")
     ev.add_argument("--suite", nargs="+", required=True, choices=(*SUITES, "all"),
@@ -325,7 +326,9 @@ def main(argv=None) -> int:
     ev.add_argument("--rate-trials", type=int, default=None, help="seeds per rate-sweep point")
     ev.add_argument("--seed0", type=int, default=2000, help="the first seed (default 2000)")
     ev.add_argument("--duration", type=float, default=12.0, help="episode length [s]")
-    ev.add_argument("--kinds", nargs="+", default=list(BACKBONES), choices=BACKBONES)
+    ev.add_argument("--kinds", nargs="+", default=list(BACKBONES + BASELINES),
+                    choices=BACKBONES + BASELINES,
+                    help="backbones (frozen and + UniReflex) and force-aware baselines (as they run)")
     ev.add_argument("--tasks", nargs="+", default=list(ALL_TASKS), choices=ALL_TASKS)
     ev.add_argument("--checkpoints", default=None,
                     help="folder of {kind}.safetensors and reflex_{kind}.safetensors (default: shipped)")

@@ -11,12 +11,15 @@ from .models.arm_plant import make_arm_control_plant
 from .networks import ReflexGRU
 from .networks.reflex_feedback import FEEDBACK, FEEDBACK_DIM
 from .networks.conditioning import OBS_DIM, PROPRIO_DIM, task_index
+from .networks.force_aware import FORCE_SIGNALS, ForceInput, force_input
 from .scenario import Scenario
 from .station.bimanual_station import ARMS, BimanualStation, MakeBimanualStation, arm_base_pose
 from .systems.actuation_monitor import ActuationMonitor
 from .systems.chunk_policy import ChunkPolicy
 from .systems.contact_gate import ContactGate
+from .systems.external_joint_torque import ExternalJointTorque
 from .systems.faults import ReflexOutputFault, WrenchFault
+from .systems.force_history import ForceHistory
 from .systems.gru_reflex import GruReflex
 from .systems.policy_overrun import OverrunChunkPolicy
 from .systems.tcp_bias import TcpBias
@@ -127,25 +130,58 @@ def holding_networks(scenario: Scenario, poses: dict, grippers: dict, obs_dim: i
     return backbone, net
 
 
-def _observation_for(builder, station: BimanualStation, backbone):
+def _observation_for(builder, scenario: Scenario, station: BimanualStation, backbone):
     """The station's observation as `backbone` takes it: as is, or (a backbone of several tasks,
-    ``obs_dim`` = conditioning.OBS_DIM) with the keypoint part zero-padded to MAX_KEYPOINTS."""
-    size = station.observation_size
-    if backbone.obs_dim == size:
-        return station.GetOutputPort("observation")
-    n_kp, room = size - PROPRIO_DIM, OBS_DIM - PROPRIO_DIM  # keypoint entries: the task's, padded
-    if not (getattr(backbone, "task_names", None) and backbone.obs_dim == OBS_DIM and n_kp <= room):
-        raise ValueError(f"backbone.obs_dim = {backbone.obs_dim} but the station's observation "
-                         f"has {size} entries (a multi-task backbone takes {OBS_DIM}, padded)")
-    split = builder.AddNamedSystem("observation_split", Demultiplexer([n_kp, PROPRIO_DIM]))
-    zeros = builder.AddNamedSystem("keypoint_padding", ConstantVectorSource(np.zeros(room - n_kp)))
-    padded = builder.AddNamedSystem("padded_observation",
-                                    Multiplexer([n_kp, room - n_kp, PROPRIO_DIM]))
-    builder.Connect(station.GetOutputPort("observation"), split.get_input_port())
-    builder.Connect(split.get_output_port(0), padded.get_input_port(0))
-    builder.Connect(zeros.get_output_port(), padded.get_input_port(1))
-    builder.Connect(split.get_output_port(1), padded.get_input_port(2))
-    return padded.get_output_port()
+    conditioning.OBS_DIM entries before any force input) with the keypoint part zero-padded to
+    MAX_KEYPOINTS; a force-aware backbone's (``networks.force_aware``) then ends with its force
+    history (``_force_history``)."""
+    size, force = station.observation_size, force_input(backbone)
+    width = backbone.obs_dim - (force.size if force else 0)  # what comes before the force history
+    if width == size:
+        observation = station.GetOutputPort("observation")
+    else:
+        n_kp, room = size - PROPRIO_DIM, OBS_DIM - PROPRIO_DIM  # keypoint entries: the task's, padded
+        if not (getattr(backbone, "task_names", None) and width == OBS_DIM and n_kp <= room):
+            raise ValueError(f"backbone.obs_dim = {backbone.obs_dim} but the station's observation "
+                             f"has {size} entries (a multi-task backbone takes {OBS_DIM}, padded"
+                             + (f", then its {force.size}-entry force history)" if force else ")"))
+        split = builder.AddNamedSystem("observation_split", Demultiplexer([n_kp, PROPRIO_DIM]))
+        zeros = builder.AddNamedSystem("keypoint_padding", ConstantVectorSource(np.zeros(room - n_kp)))
+        padded = builder.AddNamedSystem("padded_observation",
+                                        Multiplexer([n_kp, room - n_kp, PROPRIO_DIM]))
+        builder.Connect(station.GetOutputPort("observation"), split.get_input_port())
+        builder.Connect(split.get_output_port(0), padded.get_input_port(0))
+        builder.Connect(zeros.get_output_port(), padded.get_input_port(1))
+        builder.Connect(split.get_output_port(1), padded.get_input_port(2))
+        observation = padded.get_output_port()
+    if force is None:
+        return observation
+    with_force = builder.AddNamedSystem("force_observation", Multiplexer([width, force.size]))
+    builder.Connect(observation, with_force.get_input_port(0))
+    builder.Connect(_force_history(builder, scenario, station, force), with_force.get_input_port(1))
+    return with_force.get_output_port()
+
+
+def _force_history(builder, scenario: Scenario, station: BimanualStation, force: ForceInput):
+    """The output port of ``force_history``: the last `force.history` samples of both arms'
+    force signal (``networks.force_aware.FORCE_SIGNALS``: the wrist wrenches, or each arm's
+    ``ExternalJointTorque`` of its state and wrench), `force.period` apart — the history
+    ``force_signals.episode_signal`` makes of a logged episode."""
+    size = FORCE_SIGNALS[force.signal] // len(ARMS)
+    signal = builder.AddNamedSystem("force_signal", Multiplexer([size] * len(ARMS)))
+    for a, arm in enumerate(ARMS):
+        source = station.GetOutputPort(f"{arm}.wrench")
+        if force.signal == "joint_torque":
+            torque = builder.AddNamedSystem(f"{arm}_external_torque", ExternalJointTorque(
+                arm_base_pose(scenario.station, arm), name=f"{arm}_external_torque"))
+            builder.Connect(station.GetOutputPort(f"{arm}.state"), torque.GetInputPort("state"))
+            builder.Connect(source, torque.GetInputPort("wrench"))
+            source = torque.GetOutputPort("torque")
+        builder.Connect(source, signal.get_input_port(a))
+    history = builder.AddSystem(ForceHistory(FORCE_SIGNALS[force.signal], force.history,
+                                             force.period))
+    builder.Connect(signal.get_output_port(), history.GetInputPort("signal"))
+    return history.GetOutputPort("history")
 
 
 def _add_reflex(builder, scenario: Scenario, station, policy, reflex: ReflexGRU, gates: dict,
@@ -237,7 +273,8 @@ def _task_of(scenario: Scenario, backbone) -> int | None:
 def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None,
                          allow_contract: tuple[str, ...] = ()) -> Diagram:
     """The full UniReflex diagram (DESIGN §1) for `scenario`, with a frozen `backbone`
-    (a ``ChunkBackbone``; a multi-task one gets the padded observation and the scenario's task)
+    (a ``ChunkBackbone``; a multi-task one gets the padded observation and the scenario's task,
+    a force-aware baseline, ``networks.force_aware``, also its force history)
     and a `reflex` network — or, with ``reflex=None``, the frozen policy alone under fixed
     impedance (the VICs hold K_base on the chunk's pose targets: gate 0, no GRU, no gates).
 
@@ -271,7 +308,7 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None,
     """
     builder = DiagramBuilder()
     station: BimanualStation = builder.AddSystem(MakeBimanualStation(scenario))
-    observation = _observation_for(builder, station, backbone)
+    observation = _observation_for(builder, scenario, station, backbone)
     if reflex is not None and (reflex.feedback_dim != FEEDBACK_DIM
                                or reflex.latent_dim != backbone.latent_dim
                                or reflex.horizon != backbone.horizon):
@@ -287,7 +324,8 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None,
         raise ValueError(f"controllers.policy.execute_steps = {execute_steps} must lie in "
                          f"[1, T_slow]: the backbone's horizon T_slow = {backbone.horizon}")
 
-    # 1. The slow policy sees the noisy keypoints and the TCP poses, never force.
+    # 1. The slow policy sees the noisy keypoints and the TCP poses — never force, unless it is
+    #    one of the force-aware baselines (networks/force_aware.py).
     policy_args = (backbone, controllers.policy.action_period, execute_steps,
                    controllers.policy.latency)
     policy_kwargs = dict(seed=scenario.seed, task=_task_of(scenario, backbone),

@@ -106,6 +106,18 @@ def _frozen(scenario):
     return MakeUniReflexDiagram(scenario, _backbone_for(scenario), None)
 
 
+def _baseline(scenario):
+    """A TA-VLA-style baseline (networks/force_aware.py) under fixed impedance: its observation
+    ends with the joint-torque history the diagram makes of each arm's state and wrench."""
+    import torch
+
+    from .diagram import MakeUniReflexDiagram
+    from .networks.registry import make_backbone
+
+    torch.manual_seed(0)
+    return MakeUniReflexDiagram(scenario, make_backbone("tavla"), None)
+
+
 def _tcp_bias(scenario):
     from dataclasses import replace  # the same scenario with the bias switched on
 
@@ -140,6 +152,9 @@ VARIANTS = (
     DiagramVariant("unireflex_multitask", "UniReflex with a task-conditioned backbone (the "
                    "shipped checkpoints): the observation zero-padded to 8 keypoints",
                    lambda scenario: _unireflex(scenario, multitask=True)),
+    DiagramVariant("baseline_tavla", "a monolithic force-aware baseline (TA-VLA-style) under "
+                   "fixed impedance: ExternalJointTorque per arm → ForceHistory → the end of its "
+                   "observation", _baseline),
     DiagramVariant("station", "MakeBimanualStation alone: plant, arm sensors, task objects, "
                    "keypoint noise, every port exported", _station),
     *(DiagramVariant(f"ablation_{name}", f"ablation {name!r} (paper Table 2): {text}",

@@ -1,7 +1,8 @@
 """Regenerates the shipped backbone checkpoints from a fresh demonstration dataset.
 
     python -m unireflex_drake.checkpoints.regenerate [--episodes 200] [--steps 20000 [dp=N ...]]
-        [--data data/demos.zarr] [--workers 2] [--kinds dp flow wam] [--overwrite] [--no-collect]
+        [--data data/demos.zarr] [--workers 2] [--kinds dp flow wam forcevla tavla] [--overwrite]
+        [--no-collect]
 
 1. collect `episodes` teleoperated demonstrations of every task into `data` (resumable: a
    rerun completes what is missing; seeds 0…episodes−1);
@@ -14,6 +15,7 @@ import argparse
 import os
 
 from unireflex_drake.checkpoints import HERE, checkpoint_path
+from unireflex_drake.networks.registry import BACKBONES
 
 
 def main(argv=None):
@@ -25,7 +27,7 @@ def main(argv=None):
     parser.add_argument("--batch-size", type=int, default=128)
     parser.add_argument("--data", default="data/demos.zarr")
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
-    parser.add_argument("--kinds", nargs="+", default=["dp", "flow", "wam"])
+    parser.add_argument("--kinds", nargs="+", default=list(BACKBONES), choices=list(BACKBONES))
     parser.add_argument("--overwrite", action="store_true", help="replace existing checkpoints")
     parser.add_argument("--no-collect", action="store_true",
                         help="skip step 1: train on `data` as it is")

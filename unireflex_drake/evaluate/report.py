@@ -18,7 +18,7 @@ from typing import Sequence
 import numpy as np
 
 from .episode import ABLATION, DIAGRAMS
-from .suites import ALL_TASKS, RECOVERY_CONDITIONS, SUSTAINED_TASKS
+from .suites import ALL_TASKS, BACKBONES, RECOVERY_CONDITIONS, SUSTAINED_TASKS
 
 
 def wilson(k: int, n: int) -> str:
@@ -41,6 +41,35 @@ def mean_interval(values) -> str:
 
 def _count(rows, field: str) -> int:
     return int(sum(bool(r.get(field, 0.0)) for r in rows))
+
+
+def phase_ii_matrix(records: Sequence[dict]) -> str:
+    """Table 1 at a glance: Phase II (k/n, %) per task (rows) and policy (columns: each
+    backbone frozen, then + UniReflex; each baseline as it runs), the best of a row in bold."""
+    cells = defaultdict(list)
+    for e in records:
+        cells[(e["kind"], e["diagram"], e["task"])].append(e["result"])
+    columns = list(dict.fromkeys((e["kind"], d) for e in records for d in DIAGRAMS
+                                 if (e["kind"], d, e["task"]) in cells))
+    tasks = [t for t in ALL_TASKS if any(e["task"] == t for e in records)]
+    name = lambda kind, d: (f"{kind} + UniReflex" if d == "unireflex"
+                            else kind if kind in BACKBONES else f"{kind} (baseline)")
+    lines = ["| task | " + " | ".join(name(*c) for c in columns) + " |",
+             "|---|" + "---|" * len(columns)]
+    for task in tasks:
+        rates = {c: (_count(cells[(*c, task)], "phase_II"), len(cells[(*c, task)]))
+                 for c in columns if cells.get((*c, task))}
+        best = max((k / n for k, n in rates.values()), default=None)
+        row = []
+        for c in columns:
+            if c not in rates:
+                row.append("—")
+                continue
+            k, n = rates[c]
+            text = f"{k}/{n} ({100 * k / n:.0f} %)"
+            row.append(f"**{text}**" if k / n == best else text)
+        lines.append(f"| {task} | " + " | ".join(row) + " |")
+    return "\n".join(lines)
 
 
 def success_table(records: Sequence[dict]) -> str:
@@ -200,8 +229,11 @@ def plot_success(records: Sequence[dict]):
                 ys.append(100 * k / n)
                 lo.append(100 * (k / n - a))
                 hi.append(100 * (b - k / n))
-            ax.bar(xs, ys, width=0.36, yerr=[lo, hi], capsize=3,
-                   label="frozen" if diagram == "frozen" else "UniReflex", alpha=0.85)
+            if not xs:  # a baseline runs frozen only
+                continue
+            label = ("UniReflex" if diagram == "unireflex" else "frozen" if kind in BACKBONES
+                     else "baseline (fixed impedance)")
+            ax.bar(xs, ys, width=0.36, yerr=[lo, hi], capsize=3, label=label, alpha=0.85)
         ax.set_xticks(range(len(tasks)), [t.replace("_", "\n") for t in tasks], fontsize=8)
         ax.set_title(f"{kind}", fontsize=10)
         ax.set_ylim(0, 105)
@@ -329,8 +361,10 @@ def write_report(records: Sequence[dict], out: str | Path, header: str = "") -> 
     table1 = [e for e in nominal if e["diagram"] in DIAGRAMS]
     if table1:
         paths["success"] = atomic_write_bytes(out / "success.png", _png(plot_success(table1)))
-        sections += ["## Table 1 — Phase I / Phase II, frozen vs UniReflex", "",
-                     success_table(table1), "", "![Phase II](success.png)", ""]
+        sections += ["## Table 1 — Phase I / Phase II, frozen vs UniReflex, and the force-aware "
+                     "baselines", "", "Phase II (a Phase I failure counts as a failure):", "",
+                     phase_ii_matrix(table1), "", success_table(table1), "",
+                     "![Phase II](success.png)", ""]
     ablations = [e for e in nominal if e["kind"] == "dp" and e["task"] in SUSTAINED_TASKS]
     if any(e["diagram"].startswith(ABLATION) for e in ablations):
         sections += ["## Table 2 — ablations (DP; Phase II / F-err against the task's target)", "",

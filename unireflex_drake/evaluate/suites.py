@@ -1,6 +1,8 @@
 """The evaluation suites (paper §5) as lists of episode specs (``evaluate.episode``).
 
-- ``success`` (Table 1): every backbone × task, frozen and UniReflex on the same seeds;
+- ``success`` (Table 1): every backbone × task, frozen and UniReflex on the same seeds, and
+  the monolithic force-aware baselines (``BASELINES``, ``networks/force_aware.py``) as they
+  run, under fixed impedance ("frozen": they have no reflex);
 - ``ablations`` (Table 2): DP on the sustained-contact tasks, UniReflex under every
   ``controllers.ablation`` beside full UniReflex and the frozen policy;
 - ``recovery`` (Table 3): frozen vs UniReflex under the tasks' dynamic disturbances (Wipe
@@ -10,8 +12,8 @@
   ``benchmarks/rate_sweep.py`` makes them) at the nominal latency, and the latency swept at the
   nominal rate and without a reflex;
 - ``force_tracking`` (the figure): traced UniReflex + DP on Wipe (Incline), and every backbone
-  frozen vs UniReflex on Peel Note (its effective force);
-- ``generalisation`` (beyond the paper): Table 1 on layouts a little outside the ranges the
+  frozen vs UniReflex, and every baseline, on Peel Note (its effective force);
+- ``generalisation`` (beyond the paper): Table 1 (baselines included) on layouts a little outside the ranges the
   demonstrations sampled (``GENERALISATION``: each range stated in the report); a layout the
   arms cannot reach is counted as such (``UnreachableLayoutError``), not as a failure.
 
@@ -26,7 +28,8 @@ from pathlib import Path
 from .episode import ABLATION, DIAGRAMS
 
 SUITES = ("success", "ablations", "recovery", "rates", "force_tracking", "generalisation")
-BACKBONES = ("dp", "flow", "wam")
+BACKBONES = ("dp", "flow", "wam")  # the frozen backbones the reflex is added to
+BASELINES = ("forcevla", "tavla")  # monolithic force-aware policies: no reflex, fixed impedance
 ALL_TASKS = ("plug_charger", "wipe_incline", "wipe_curve", "peel_note", "flip_chip_box")
 SUSTAINED_TASKS = ("wipe_incline", "wipe_curve", "peel_note", "flip_chip_box")
 # condition -> (its tasks, task -> its scenario override, what T_rec counts from)
@@ -56,14 +59,15 @@ GENERALISATION = {
 @dataclass
 class SuitePlan:
     """What the suites run: `trials` seeds per cell from `seed0`, episodes of `duration` [s],
-    the backbones `kinds` and `tasks` (each suite keeps those it has), the checkpoints in
+    the backbones and baselines `kinds` and `tasks` (each suite keeps those it has), the
+    checkpoints in
     `checkpoints` ({kind}.safetensors, reflex_{kind}.safetensors; None: the shipped ones), and
     for ``rates`` a folder `rate_reflexes` of reflex_{rate}hz.safetensors."""
 
     trials: int = 50
     seed0: int = 2000
     duration: float = 12.0
-    kinds: tuple[str, ...] = BACKBONES
+    kinds: tuple[str, ...] = BACKBONES + BASELINES
     tasks: tuple[str, ...] = ALL_TASKS
     ablation_trials: int | None = None  # default: trials
     rate_trials: int | None = None  # default: trials
@@ -80,7 +84,8 @@ class SuitePlan:
                              f"{self.rate_trials}")
         if not self.duration > 0:
             raise ValueError(f"duration must be > 0 s, got {self.duration}")
-        for name, values, known in (("kinds", self.kinds, BACKBONES), ("tasks", self.tasks, ALL_TASKS)):
+        for name, values, known in (("kinds", self.kinds, BACKBONES + BASELINES),
+                                    ("tasks", self.tasks, ALL_TASKS)):
             unknown = sorted(set(values) - set(known))
             if unknown or not values:
                 raise ValueError(f"{name} must be a non-empty subset of {known}, got {list(values)}")
@@ -115,6 +120,11 @@ def episode_spec(plan: SuitePlan, kind: str, task: str, seed: int, diagram: str,
             "condition": "nominal", "override": "", **extra}
 
 
+def diagrams_of(kind: str) -> tuple[str, ...]:
+    """The diagrams a kind runs in Table 1: frozen and UniReflex, or a baseline as it is."""
+    return DIAGRAMS if kind in BACKBONES else ("frozen",)
+
+
 def networks(spec: dict) -> tuple[str, ...]:
     """The checkpoints an episode runs: its backbone, and its reflex unless frozen."""
     return (spec["backbone"],) + ((spec["reflex"],) if spec["diagram"] != "frozen" else ())
@@ -123,9 +133,10 @@ def networks(spec: dict) -> tuple[str, ...]:
 def suite_specs(suite: str, plan: SuitePlan) -> list[dict]:
     """The episode specs of `suite` (module docstring)."""
     seeds = range(plan.seed0, plan.seed0 + plan.trials)
+    reflexed = [k for k in plan.kinds if k in BACKBONES]  # the suites of frozen X vs UniReflex + X
     if suite == "success":
         return [episode_spec(plan, k, t, s, d) for k in plan.kinds for t in plan.tasks for s in seeds
-                for d in DIAGRAMS]
+                for d in diagrams_of(k)]
     if suite == "ablations":
         from ..controllers_config import ABLATIONS
 
@@ -137,16 +148,16 @@ def suite_specs(suite: str, plan: SuitePlan) -> list[dict]:
         return [episode_spec(plan, k, t, s, d, condition=name, override=as_override(override(t)),
                              recovery=recovery)
                 for name, (tasks, override, recovery) in RECOVERY_CONDITIONS.items()
-                for k in plan.kinds for t in tasks if t in plan.tasks for s in seeds for d in DIAGRAMS]
+                for k in reflexed for t in tasks if t in plan.tasks for s in seeds for d in DIAGRAMS]
     if suite == "rates":
         return _rate_specs(plan)
     if suite == "generalisation":
         return [episode_spec(plan, k, t, s, d, condition="generalisation",
                              override=as_override(GENERALISATION[t][0]))
-                for k in plan.kinds for t in plan.tasks for s in seeds for d in DIAGRAMS]
+                for k in plan.kinds for t in plan.tasks for s in seeds for d in diagrams_of(k)]
     if suite == "force_tracking":
         out = [episode_spec(plan, k, "peel_note", s, d, trace=i < plan.traced_seeds)
-               for k in plan.kinds for i, s in enumerate(seeds) for d in DIAGRAMS]
+               for k in plan.kinds for i, s in enumerate(seeds) for d in diagrams_of(k)]
         if "dp" in plan.kinds:
             out.append(episode_spec(plan, "dp", "wipe_incline", plan.seed0, "unireflex", trace=True))
         return out

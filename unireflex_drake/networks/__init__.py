@@ -1,4 +1,5 @@
-"""Torch networks (no pydrake here): the frozen slow backbones and the fast reflex."""
+"""Torch networks (no pydrake here): the frozen slow backbones, the force-aware baselines and
+the fast reflex."""
 
 from unireflex_drake.networks.checkpoint import (
     CheckpointError, load_checkpoint, load_into, read_checkpoint, save_checkpoint)
@@ -8,6 +9,8 @@ from unireflex_drake.networks.conditioning import (
     MAX_KEYPOINTS, OBS_DIM, PROPRIO_DIM, TASK_NAMES, pad_observation, task_index)
 from unireflex_drake.networks.diffusion_unet import DiffusionUnetBackbone, DiffusionUnetConfig
 from unireflex_drake.networks.flow_expert import FlowExpertBackbone, FlowExpertConfig
+from unireflex_drake.networks.force_aware import (
+    FORCE_SIGNALS, ForceAwareConfig, ForceVlaBackbone, TaVlaBackbone, force_input)
 from unireflex_drake.networks.generative_backbone import BackboneConfig, GenerativeBackbone
 from unireflex_drake.networks.latent_hook import LatentHook
 from unireflex_drake.networks.reflex_feedback import FEEDBACK, FEEDBACK_DIM
@@ -25,6 +28,7 @@ __all__ = [
     "MAX_KEYPOINTS", "OBS_DIM", "PROPRIO_DIM", "TASK_NAMES", "pad_observation", "task_index",
     "BackboneConfig", "GenerativeBackbone", "DiffusionUnetBackbone", "DiffusionUnetConfig",
     "FlowExpertBackbone", "FlowExpertConfig", "WorldActionBackbone", "WorldActionConfig",
+    "FORCE_SIGNALS", "ForceAwareConfig", "ForceVlaBackbone", "TaVlaBackbone", "force_input",
     "BACKBONES", "make_backbone", "make_config", "LatentHook", "CheckpointError",
     "save_checkpoint", "load_checkpoint", "load_into", "read_checkpoint",
 ]

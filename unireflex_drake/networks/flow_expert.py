@@ -97,9 +97,10 @@ class FlowExpertBackbone(GenerativeBackbone):
     def __init__(self, config: FlowExpertConfig | None = None, default_task: int | None = None):
         super().__init__(config or FlowExpertConfig(), default_task)
         c, W = self.config, self.config.width
-        self.obs_proj = nn.Sequential(nn.Linear(c.obs_dim, W), nn.SiLU(), nn.Linear(W, c.obs_tokens * W))
+        self.obs_proj = nn.Sequential(nn.Linear(self.base_obs_dim, W), nn.SiLU(),
+                                      nn.Linear(W, c.obs_tokens * W))
         self.task_embedding = nn.Embedding(self.num_tasks, W)
-        self.prefix_pos = nn.Parameter(0.02 * torch.randn(c.obs_tokens + 1, W))
+        self.prefix_pos = nn.Parameter(0.02 * torch.randn(self.prefix_length, W))
         self.prefix_block = ExpertBlock(W, c.heads, c.mlp_ratio)
         self.action_in_proj = nn.Linear(c.action_dim, W)
         self.action_time_mlp_in = nn.Linear(2 * W, W)
@@ -113,22 +114,42 @@ class FlowExpertBackbone(GenerativeBackbone):
     def final_projection(self) -> nn.Module:
         return self.action_out_proj
 
+    @property
+    def base_obs_dim(self) -> int:
+        """The observation entries ``obs_proj`` reads (all of them; a force-aware kind reads its
+        force history apart, ``force_aware.py``)."""
+        return self.config.obs_dim
+
+    @property
+    def prefix_length(self) -> int:
+        """P: the task token and the observation's tokens."""
+        return self.config.obs_tokens + 1
+
+    def _prefix_tokens(self, obs: Tensor, task: Tensor) -> Tensor:
+        """Normalised obs (B, obs_dim), task (B,) -> the prefix tokens (B, P, W): the task's,
+        then the observation's."""
+        B = obs.shape[0]
+        return torch.cat([self.task_embedding(task)[:, None],
+                          self.obs_proj(obs[:, :self.base_obs_dim]).view(B, self.config.obs_tokens, -1)],
+                         dim=1)
+
     def _context(self, obs: Tensor, task: Tensor) -> list[tuple[Tensor, Tensor]]:
         """Per block, the prefix's keys/values (computed once per chunk)."""
-        B = obs.shape[0]
-        tokens = torch.cat([self.task_embedding(task)[:, None],
-                            self.obs_proj(obs).view(B, self.config.obs_tokens, -1)], dim=1)  # (B, P, W)
-        prefix = self.prefix_block(tokens + self.prefix_pos)
+        prefix = self.prefix_block(self._prefix_tokens(obs, task) + self.prefix_pos)
         return [block.context_kv(prefix) for block in self.blocks]
 
-    def _velocity(self, x: Tensor, t: Tensor, ctx: list[tuple[Tensor, Tensor]]) -> Tensor:
-        """x_t (B, T, A), t (B,) -> v (B, T, A)."""
+    def _features(self, x: Tensor, t: Tensor, ctx: list[tuple[Tensor, Tensor]]) -> Tensor:
+        """x_t (B, T, A), t (B,) -> Φ_dec's output (B, T, W): W_out's input, z at the last step."""
         te = sinusoidal_embedding(t, self.config.width, 4e-3, 4.0).to(x.dtype)  # (B, W)
         h = torch.cat([self.action_in_proj(x), te[:, None].expand(-1, x.shape[1], -1)], dim=-1)
         h = self.action_time_mlp_out(F.silu(self.action_time_mlp_in(h))) + self.action_pos  # (B, T, W)
         for block, kv in zip(self.blocks, ctx):
             h = block(h, kv)
-        return self.action_out_proj(self.final_norm(h))
+        return self.final_norm(h)
+
+    def _velocity(self, x: Tensor, t: Tensor, ctx: list[tuple[Tensor, Tensor]]) -> Tensor:
+        """x_t (B, T, A), t (B,) -> v (B, T, A)."""
+        return self.action_out_proj(self._features(x, t, ctx))
 
     def _sample(self, obs, task, generator):
         ctx = self._context(obs, task)
@@ -137,7 +158,12 @@ class FlowExpertBackbone(GenerativeBackbone):
         return euler(lambda x, t: self._velocity(x, x.new_full((B,), t), ctx), x, self.num_steps)
 
     def _loss(self, obs, task, action, mask, generator, batch: Mapping[str, Tensor]):
+        return self._flow_loss(obs, task, action, mask, generator)[0]
+
+    def _flow_loss(self, obs, task, action, mask, generator) -> tuple[Tensor, Tensor]:
+        """The flow-matching loss and the features (B, T, W) it was computed from."""
         noise = self.noise(action.shape, action, generator)
         t = sample_time(action.shape[0], self.config.time_alpha, generator, action)
         x_t, u = interpolate(action, noise, t)
-        return masked_mse(self._velocity(x_t, t, self._context(obs, task)), u, mask)
+        h = self._features(x_t, t, self._context(obs, task))
+        return masked_mse(self.action_out_proj(h), u, mask), h

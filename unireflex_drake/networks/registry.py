@@ -6,6 +6,7 @@ from typing import Any, Mapping
 
 from unireflex_drake.networks.diffusion_unet import DiffusionUnetBackbone
 from unireflex_drake.networks.flow_expert import FlowExpertBackbone
+from unireflex_drake.networks.force_aware import ForceVlaBackbone, TaVlaBackbone
 from unireflex_drake.networks.generative_backbone import BackboneConfig, GenerativeBackbone
 from unireflex_drake.networks.world_action import WorldActionBackbone
 
@@ -13,7 +14,12 @@ BACKBONES: dict[str, type[GenerativeBackbone]] = {
     "dp": DiffusionUnetBackbone,  # DP-style: 1-D conv U-Net, ε-prediction, DDIM (K = 20)
     "flow": FlowExpertBackbone,  # π0-style: transformer action expert, flow matching (K = 10)
     "wam": WorldActionBackbone,  # DreamZero-style world-action model, flow matching (K = 8)
+    # the monolithic force-aware baselines (Table 1's passive rows; no reflex, fixed impedance)
+    "forcevla": ForceVlaBackbone,  # π0-style + a wrist-wrench-history token
+    "tavla": TaVlaBackbone,  # π0-style + a joint-torque-history token, future torque auxiliary
 }
+# The kinds that take force in their observation (``force_aware.py``): run without a reflex.
+FORCE_AWARE = ("forcevla", "tavla")
 
 
 def backbone_class(kind: str) -> type[GenerativeBackbone]:

@@ -29,15 +29,20 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import torch
+from pydrake.common.yaml import yaml_load_typed
 from tqdm import tqdm
 
 from unireflex_drake.dataset import ACTION_PERIOD, HORIZON, EpisodeStore, Stage1Windows, load
-from unireflex_drake.dataset.loader import Episode, episode_seeds
+from unireflex_drake.dataset.loader import Episode, episode_seeds, samples_per
 from unireflex_drake.dataset.store import array_digest
+from unireflex_drake.force_signals import SIGNAL_FIELDS, episode_signal
 from unireflex_drake.io import atomic_write_bytes
 from unireflex_drake.networks.checkpoint import save_checkpoint
 from unireflex_drake.networks.conditioning import TASK_NAMES, pad_observation, task_index
+from unireflex_drake.networks.force_aware import ForceInput, force_input
 from unireflex_drake.networks.registry import make_backbone
+from unireflex_drake.scenario import Scenario
+from unireflex_drake.systems.force_history import force_history
 from unireflex_drake.training.ema import EMA
 from unireflex_drake.training.seeds import derive_seed
 
@@ -51,13 +56,16 @@ class MultiTaskWindows:
     `episodes` maps task name -> its episodes; each window's task index is the name's position
     in `task_names`. Window semantics are those of ``dataset.Stage1Windows`` (n_obs = 1), plus
     ``future_obs`` at t + j·P for the action-step offsets j in `future_offsets` (the world model's
-    targets; past the episode's end the last sample repeats and ``future_obs_mask`` is False)."""
+    targets; past the episode's end the last sample repeats and ``future_obs_mask`` is False).
+    `force` (a force-aware backbone's ``force_aware.force_input``): each observation ends with
+    that force history, made from the logged wrench (and state) as the diagram makes it."""
 
     def __init__(self, episodes: Mapping[str, Sequence[Episode]], horizon: int = HORIZON,
                  action_period: float = ACTION_PERIOD, stride: int = 1,
-                 future_offsets: Sequence[int] = (), task_names: Sequence[str] = TASK_NAMES):
+                 future_offsets: Sequence[int] = (), task_names: Sequence[str] = TASK_NAMES,
+                 force: ForceInput | None = None):
         self.horizon, self.future_offsets = int(horizon), tuple(int(j) for j in future_offsets)
-        self.task_names = tuple(task_names)
+        self.task_names, self.force = tuple(task_names), force
         obs, act, start, last, period, task = [], [], [], [], [], []
         self.counts: dict[str, dict[str, int]] = {}
         offset = 0
@@ -67,9 +75,12 @@ class MultiTaskWindows:
             windows = Stage1Windows(episodes[name], n_obs=1, horizon=horizon,
                                     action_period=action_period, stride=stride)
             firsts = []
-            for o, a in zip(windows.obs, windows.actions):
+            for e, o, a in zip(episodes[name], windows.obs, windows.actions):
                 firsts.append(offset)
-                obs.append(pad_observation(o).astype(np.float32))  # (N, OBS_DIM)
+                o = pad_observation(o)  # (N, OBS_DIM)
+                if force is not None:  # (N, OBS_DIM + n·C)
+                    o = np.concatenate([o, _force_history(e, force)], axis=1)
+                obs.append(o.astype(np.float32))
                 act.append(a.astype(np.float32))  # (N, 20)
                 offset += len(o)
             k, t = windows.index[:, 0], windows.index[:, 1]
@@ -85,7 +96,7 @@ class MultiTaskWindows:
         self.obs, self.actions = np.concatenate(obs), np.concatenate(act)
         self.start, self.last = np.concatenate(start), np.concatenate(last)
         self.period, self.task = np.concatenate(period), np.concatenate(task).astype(np.int64)
-        self.digest = _episodes_digest(episodes)
+        self.digest = _episodes_digest(episodes, stage1_fields(force))
 
     @classmethod
     def from_store(cls, path: str | Path, tasks: Sequence[str] | None = None, **kwargs) -> "MultiTaskWindows":
@@ -96,7 +107,8 @@ class MultiTaskWindows:
         if unknown:
             raise ValueError(f"{path} has task(s) {unknown} the backbones do not know "
                              f"(conditioning.TASK_NAMES = {list(known)})")
-        episodes = {n: load(path, n, fields=STAGE1_FIELDS).episodes for n in names}
+        fields = stage1_fields(kwargs.get("force"))
+        episodes = {n: load(path, n, fields=fields).episodes for n in names}
         if not any(episodes.values()):
             raise ValueError(f"{path} has no whole episodes (tasks {names})")
         return cls(episodes, **kwargs)
@@ -129,13 +141,27 @@ class MultiTaskWindows:
         return {"tasks": self.counts, "samples": int(len(self.obs)), "digest": self.digest}
 
 
-def _episodes_digest(episodes: Mapping[str, Sequence[Episode]]) -> str:
+def stage1_fields(force: ForceInput | None) -> tuple[str, ...]:
+    """The logged fields Stage I reads: STAGE1_FIELDS, and those `force`'s signal is made of."""
+    extra = () if force is None else SIGNAL_FIELDS[force.signal]
+    return STAGE1_FIELDS + tuple(f for f in extra if f not in STAGE1_FIELDS)
+
+
+def _force_history(episode: Episode, force: ForceInput) -> np.ndarray:
+    """(N, n·C) the force history of every sample of `episode` (``ForceHistory``'s output)."""
+    station = yaml_load_typed(schema=Scenario, data=episode.scenario_yaml, defaults=Scenario()).station
+    signal = episode_signal(force.signal, episode.arrays, station)  # (N, C)
+    return force_history(signal, force.history, samples_per(force.period, episode))
+
+
+def _episodes_digest(episodes: Mapping[str, Sequence[Episode]],
+                     fields: Sequence[str] = STAGE1_FIELDS) -> str:
     """sha256 over (task, id, each Stage I field's digest): the stored digests where present."""
     h = hashlib.sha256()
     for name in sorted(episodes):
         for e in episodes[name]:
             stored = e.attrs.get("digests", {})
-            for f in STAGE1_FIELDS:
+            for f in fields:
                 h.update(f"{name}/{e.id}/{f}:{stored.get(f) or array_digest(e.arrays[f])}\n".encode())
     return h.hexdigest()
 
@@ -144,7 +170,7 @@ def _episodes_digest(episodes: Mapping[str, Sequence[Episode]]) -> str:
 class Stage1Config:
     """Stage I training settings; every field but the bookkeeping ones must match to resume."""
 
-    kind: str = "dp"  # dp | flow | wam (networks.registry.BACKBONES)
+    kind: str = "dp"  # dp | flow | wam | forcevla | tavla (networks.registry.BACKBONES)
     data: str = ""  # the dataset store
     out: str = ""  # the checkpoint (.safetensors); the training state goes to OUT.train_state.pt
     steps: int = 20000  # optimiser steps in all
@@ -255,13 +281,14 @@ def train_stage1(config: Stage1Config, data: MultiTaskWindows | None = None, pro
         data = MultiTaskWindows.from_store(config.data, horizon=model.horizon,
                                            action_period=config.action_period, stride=config.stride,
                                            future_offsets=model.future_obs_offsets(),
-                                           task_names=model.task_names)
-    if (data.horizon, data.future_offsets, data.task_names) != (
-            model.horizon, model.future_obs_offsets(), model.task_names):
+                                           task_names=model.task_names, force=force_input(model))
+    if (data.horizon, data.future_offsets, data.task_names, data.force) != (
+            model.horizon, model.future_obs_offsets(), model.task_names, force_input(model)):
         raise ValueError(f"data windows (horizon {data.horizon}, future offsets {data.future_offsets}, "
-                         f"tasks {data.task_names}) do not fit the {config.kind} backbone (horizon "
-                         f"{model.horizon}, future offsets {model.future_obs_offsets()}, tasks "
-                         f"{model.task_names})")
+                         f"tasks {data.task_names}, force {data.force}) do not fit the {config.kind} "
+                         f"backbone (horizon {model.horizon}, future offsets "
+                         f"{model.future_obs_offsets()}, tasks {model.task_names}, force "
+                         f"{force_input(model)})")
     model.set_normalizer(*data.normalizer_stats(config.min_std))
     fingerprint = config.fingerprint(data)
 
