@@ -25,6 +25,10 @@ from unireflex_drake.training.stage1 import MultiTaskWindows
 
 
 def test_each_baseline_declares_its_force_input_and_refuses_a_mismatched_width():
+    from unireflex_drake.evaluate.suites import BACKBONES as REFLEXED, BASELINES
+    from unireflex_drake.networks.registry import BACKBONES
+
+    assert BASELINES == FORCE_AWARE and set(REFLEXED) | set(BASELINES) == set(BACKBONES)
     assert force_input(make_backbone("flow")) is None
     for kind, signal in (("forcevla", "wrench"), ("tavla", "joint_torque")):
         model = make_backbone(kind)

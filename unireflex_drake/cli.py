@@ -260,8 +260,9 @@ def main(argv=None) -> int:
     coll.add_argument("--overwrite", action="store_true", help="remake complete episodes too")
     coll.add_argument("--quiet", action="store_true", help="no progress bar")
     coll.set_defaults(run=_collect)
+    from .evaluate.suites import ALL_TASKS, BACKBONES, BASELINES, SUITES
     train = commands.add_parser("train-backbone", help="Stage I: train a frozen backbone")
-    train.add_argument("--kind", required=True, choices=("dp", "flow", "wam", "forcevla", "tavla"),
+    train.add_argument("--kind", required=True, choices=BACKBONES + BASELINES,
                        help="dp: DP-style U-Net; flow: π0-style expert; wam: world-action model; "
                             "forcevla, tavla: the force-aware baselines (networks/force_aware.py)")
     train.add_argument("--data", required=True, help="the demonstration store (every task in it)")
@@ -314,7 +315,6 @@ def main(argv=None) -> int:
     timing.add_argument("--no-contact", action="store_true", help="no contact step in the record")
     timing.add_argument("--out", default="out/timing", help="output folder")
     timing.set_defaults(run=_timing)
-    from .evaluate.suites import ALL_TASKS, BACKBONES, BASELINES, SUITES
 
     ev = commands.add_parser("evaluate", help="the paper's evaluation suites on held-out seeds")
     ev.add_argument("--suite", nargs="+", required=True, choices=(*SUITES, "all"),

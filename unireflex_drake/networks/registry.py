@@ -19,7 +19,7 @@ BACKBONES: dict[str, type[GenerativeBackbone]] = {
     "tavla": TaVlaBackbone,  # π0-style + a joint-torque-history token, future torque auxiliary
 }
 # The kinds that take force in their observation (``force_aware.py``): run without a reflex.
-FORCE_AWARE = ("forcevla", "tavla")
+FORCE_AWARE = tuple(k for k, cls in BACKBONES.items() if issubclass(cls, ForceVlaBackbone))
 
 
 def backbone_class(kind: str) -> type[GenerativeBackbone]:
