@@ -24,7 +24,7 @@ command: finished episodes are kept, never rerun; a killed worker costs only its
 attempt); ``--load`` prints the table of saved runs (result folders, or the JSON files of
 earlier runs in ``benchmarks/results``; only seeds S … S + N − 1 if ``--seeds``/``--seed0`` are
 given), preceded by Phase II at a glance (every policy a column). The force-aware baselines
-(``--kinds forcevla tavla``) have no reflex: they run frozen only.
+(``--kinds forcevla tavla rdp``) have no reflex: they run frozen only.
 """
 
 import argparse

@@ -22,6 +22,9 @@ TINY = {
     # the force-aware baselines (networks/force_aware.py): π0-style widths, their own force input
     "forcevla": {"width": 32, "depth": 1, "heads": 2, "obs_tokens": 2},
     "tavla": {"width": 32, "depth": 1, "heads": 2, "obs_tokens": 2},
+    # the RDP-style baseline (networks/reactive_diffusion.py)
+    "rdp": {"encoder_width": 32, "decoder_width": 32, "latent_channels": 8, "obs_embed_dim": 16,
+            "task_embed_dim": 8, "step_embed_dim": 16, "down_dims": [16, 32], "ddim_steps": 4},
 }
 
 

@@ -12,6 +12,7 @@ from .networks import ReflexGRU
 from .networks.reflex_feedback import FEEDBACK, FEEDBACK_DIM
 from .networks.conditioning import OBS_DIM, PROPRIO_DIM, task_index
 from .networks.force_aware import FORCE_SIGNALS, ForceInput, force_input
+from .networks.reactive_diffusion import ReactiveDiffusionBackbone
 from .scenario import Scenario
 from .station.bimanual_station import ARMS, BimanualStation, MakeBimanualStation, arm_base_pose
 from .systems.actuation_monitor import ActuationMonitor
@@ -22,6 +23,7 @@ from .systems.faults import ReflexOutputFault, WrenchFault
 from .systems.force_history import ForceHistory
 from .systems.gru_reflex import GruReflex
 from .systems.policy_overrun import OverrunChunkPolicy
+from .systems.reactive_chunk_policy import ReactiveChunkPolicy
 from .systems.tcp_bias import TcpBias
 from .systems.variable_impedance_controller import VariableImpedanceController
 
@@ -330,8 +332,14 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None,
                    controllers.policy.latency)
     policy_kwargs = dict(seed=scenario.seed, task=_task_of(scenario, backbone),
                          interpolation=controllers.policy.interpolation)
+    reactive = isinstance(backbone, ReactiveDiffusionBackbone)  # decodes each waypoint with force
     if faults.policy_overrun.mode != "none":
+        if reactive:
+            raise ValueError(f"faults.policy_overrun = {faults.policy_overrun.mode!r} is not "
+                             "implemented for the RDP-style baseline's ReactiveChunkPolicy")
         policy = OverrunChunkPolicy(*policy_args, **policy_kwargs, config=faults.policy_overrun)
+    elif reactive:
+        policy = ReactiveChunkPolicy(*policy_args, **policy_kwargs)
     else:
         policy = ChunkPolicy(*policy_args, **policy_kwargs)
     builder.AddNamedSystem("chunk_policy", policy)

@@ -106,16 +106,20 @@ def _frozen(scenario):
     return MakeUniReflexDiagram(scenario, _backbone_for(scenario), None)
 
 
-def _baseline(scenario):
-    """A TA-VLA-style baseline (networks/force_aware.py) under fixed impedance: its observation
-    ends with the joint-torque history the diagram makes of each arm's state and wrench."""
-    import torch
+def _baseline(kind: str) -> Callable:
+    """The builder of a monolithic force-aware baseline of `kind` under fixed impedance: a
+    TA-VLA-style one's observation ends with the joint-torque history the diagram makes of each
+    arm's state and wrench; an RDP-style one's with the wrench now, its ReactiveChunkPolicy
+    decoding each waypoint with it."""
+    def build(scenario):
+        import torch
 
-    from .diagram import MakeUniReflexDiagram
-    from .networks.registry import make_backbone
+        from .diagram import MakeUniReflexDiagram
+        from .networks.registry import make_backbone
 
-    torch.manual_seed(0)
-    return MakeUniReflexDiagram(scenario, make_backbone("tavla"), None)
+        torch.manual_seed(0)
+        return MakeUniReflexDiagram(scenario, make_backbone(kind), None)
+    return build
 
 
 def _tcp_bias(scenario):
@@ -154,7 +158,10 @@ VARIANTS = (
                    lambda scenario: _unireflex(scenario, multitask=True)),
     DiagramVariant("baseline_tavla", "a monolithic force-aware baseline (TA-VLA-style) under "
                    "fixed impedance: ExternalJointTorque per arm → ForceHistory → the end of its "
-                   "observation", _baseline),
+                   "observation", _baseline("tavla")),
+    DiagramVariant("baseline_rdp", "the RDP-style baseline under fixed impedance: the wrenches "
+                   "now at the end of its observation, a ReactiveChunkPolicy decoding each "
+                   "waypoint of the slow latent chunk with them", _baseline("rdp")),
     DiagramVariant("station", "MakeBimanualStation alone: plant, arm sensors, task objects, "
                    "keypoint noise, every port exported", _station),
     *(DiagramVariant(f"ablation_{name}", f"ablation {name!r} (paper Table 2): {text}",

@@ -1,7 +1,7 @@
 """Regenerates the shipped backbone checkpoints from a fresh demonstration dataset.
 
     python -m unireflex_drake.checkpoints.regenerate [--episodes 200] [--steps 20000 [dp=N ...]]
-        [--data data/demos.zarr] [--workers 2] [--kinds dp flow wam forcevla tavla] [--overwrite]
+        [--data data/demos.zarr] [--workers 2] [--kinds dp flow wam forcevla tavla rdp] [--overwrite]
         [--no-collect]
 
 1. collect `episodes` teleoperated demonstrations of every task into `data` (resumable: a

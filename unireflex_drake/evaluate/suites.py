@@ -31,7 +31,7 @@ SUITES = ("success", "ablations", "recovery", "rates", "force_tracking", "genera
 BACKBONES = ("dp", "flow", "wam")  # the frozen backbones the reflex is added to
 # monolithic force-aware policies, no reflex, fixed impedance: networks.registry.FORCE_AWARE
 # (spelled out here so that building the CLI needs no torch; a test checks they agree)
-BASELINES = ("forcevla", "tavla")
+BASELINES = ("forcevla", "tavla", "rdp")
 ALL_TASKS = ("plug_charger", "wipe_incline", "wipe_curve", "peel_note", "flip_chip_box")
 SUSTAINED_TASKS = ("wipe_incline", "wipe_curve", "peel_note", "flip_chip_box")
 # condition -> (its tasks, task -> its scenario override, what T_rec counts from)

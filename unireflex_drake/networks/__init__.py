@@ -17,6 +17,8 @@ from unireflex_drake.networks.reflex_feedback import FEEDBACK, FEEDBACK_DIM
 from unireflex_drake.networks.reflex_gru import (
     LEFT_DELTA_X, LEFT_F_REF, LEFT_PHI_K, REFLEX_OUTPUT_DIM, REFLEX_SLICES, RIGHT_DELTA_X,
     RIGHT_F_REF, RIGHT_PHI_K, ReflexGRU)
+from unireflex_drake.networks.reactive_diffusion import (
+    ReactiveDiffusionBackbone, ReactiveDiffusionConfig)
 from unireflex_drake.networks.registry import BACKBONES, make_backbone, make_config
 from unireflex_drake.networks.world_action import WorldActionBackbone, WorldActionConfig
 
@@ -29,6 +31,6 @@ __all__ = [
     "BackboneConfig", "GenerativeBackbone", "DiffusionUnetBackbone", "DiffusionUnetConfig",
     "FlowExpertBackbone", "FlowExpertConfig", "WorldActionBackbone", "WorldActionConfig",
     "FORCE_SIGNALS", "ForceAwareConfig", "ForceVlaBackbone", "TaVlaBackbone", "force_input",
-    "BACKBONES", "make_backbone", "make_config", "LatentHook", "CheckpointError",
+    "ReactiveDiffusionBackbone", "ReactiveDiffusionConfig", "BACKBONES", "make_backbone", "make_config", "LatentHook", "CheckpointError",
     "save_checkpoint", "load_checkpoint", "load_into", "read_checkpoint",
 ]

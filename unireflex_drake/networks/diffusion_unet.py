@@ -140,6 +140,25 @@ class ConditionalUnet1d(nn.Module):
         return self.denoise(x, self.films(k, cond))
 
 
+def ddim_sample(unet: ConditionalUnet1d, schedule: DDIMSchedule, x: Tensor, cond: Tensor) -> Tensor:
+    """x_N (B, L, C) noise, cond (B, D) -> x_0 after `schedule`'s DDIM steps. The condition is
+    fixed within a chunk: every step's FiLM inputs are computed in one batch (K·B, 2C)."""
+    B, ks = x.shape[0], schedule.timesteps  # (K,) descending; the last is k = 0
+    films = unet.films(ks.repeat_interleave(B), cond.repeat(len(ks), 1))
+    for i, k in enumerate(ks.tolist()):
+        x = schedule.step(unet.denoise(x, [f[i * B:(i + 1) * B] for f in films]), k, x)
+    return x
+
+
+def ddpm_loss(unet: ConditionalUnet1d, schedule: DDIMSchedule, x0: Tensor, cond: Tensor,
+              generator: torch.Generator | None, mask: Tensor | None = None) -> Tensor:
+    """The ε-prediction loss of x0 (B, L, C) under cond (B, D): noise, then a timestep per
+    sample, drawn from `generator`; `mask` (B, L) as ``masked_mse``."""
+    noise = torch.randn(x0.shape, generator=generator, dtype=x0.dtype, device=x0.device)
+    k = torch.randint(0, schedule.num_train_timesteps, (x0.shape[0],), generator=generator)
+    return masked_mse(unet(schedule.add_noise(x0, noise, k), k, cond), noise, mask)
+
+
 class DiffusionUnetBackbone(GenerativeBackbone):
     """DP-style backbone (see the module docstring); z = final_conv[1]'s input, (B, H, T) -> (B, T, H)."""
 
@@ -165,19 +184,8 @@ class DiffusionUnetBackbone(GenerativeBackbone):
         return torch.cat([self.obs_encoder(obs), self.task_embedding(task)], dim=-1)  # (B, D)
 
     def _sample(self, obs, task, generator):
-        B, K = obs.shape[0], self.num_steps
-        ks = self.schedule.timesteps  # (K,) descending; the last is k = 0
-        # The condition is fixed within a chunk: every step's FiLM inputs in one batch (K·B, 2C).
-        films = self.unet.films(ks.repeat_interleave(B), self._cond(obs, task).repeat(K, 1))
-        x = self.noise((B, self.horizon, self.action_dim), obs, generator)  # (B, T, A) x_N
-        for i, k in enumerate(ks.tolist()):
-            eps = self.unet.denoise(x, [f[i * B:(i + 1) * B] for f in films])
-            x = self.schedule.step(eps, k, x)
-        return x
+        x = self.noise((obs.shape[0], self.horizon, self.action_dim), obs, generator)  # (B, T, A) x_N
+        return ddim_sample(self.unet, self.schedule, x, self._cond(obs, task))
 
     def _loss(self, obs, task, action, mask, generator, batch: Mapping[str, Tensor]):
-        B = obs.shape[0]
-        noise = self.noise(action.shape, action, generator)  # (B, T, A)
-        k = torch.randint(0, self.schedule.num_train_timesteps, (B,), generator=generator)
-        eps = self.unet(self.schedule.add_noise(action, noise, k), k, self._cond(obs, task))
-        return masked_mse(eps, noise, mask)
+        return ddpm_loss(self.unet, self.schedule, action, self._cond(obs, task), generator, mask)

@@ -50,11 +50,28 @@ class ForceInput(NamedTuple):
 
 
 def force_input(backbone) -> ForceInput | None:
-    """The force input `backbone` observes, or None (a vision-only backbone)."""
+    """The force input `backbone` observes (a config with ``force_signal``, ``force_history``,
+    ``force_period``: these baselines and ``reactive_diffusion``'s), or None (a vision-only
+    backbone)."""
     config = getattr(backbone, "config", None)
-    if not isinstance(config, ForceAwareConfig):
+    if getattr(config, "force_signal", None) is None:
         return None
     return ForceInput(config.force_signal, config.force_history, config.force_period)
+
+
+def validate_force_fields(config) -> None:
+    """Raise ValueError naming the value unless `config`'s force input is a known signal, its
+    observation ends with it (obs_dim = OBS_DIM + force_history·C) and force_period > 0."""
+    if config.force_signal not in FORCE_SIGNALS:
+        raise ValueError(f"force_signal must be one of {sorted(FORCE_SIGNALS)}, got "
+                         f"{config.force_signal!r}")
+    C = FORCE_SIGNALS[config.force_signal]
+    if config.obs_dim != OBS_DIM + config.force_history * C:
+        raise ValueError(f"obs_dim = {config.obs_dim} must be OBS_DIM + force_history·C = "
+                         f"{OBS_DIM} + {config.force_history}·{C} = "
+                         f"{OBS_DIM + config.force_history * C} for force_signal {config.force_signal!r}")
+    if not config.force_period > 0:
+        raise ValueError(f"force_period must be > 0 s, got {config.force_period}")
 
 
 @dataclass(frozen=True)
@@ -73,16 +90,8 @@ class ForceAwareConfig(FlowExpertConfig):
         return self.force_history * FORCE_SIGNALS[self.force_signal]
 
     def validate(self) -> None:
-        if self.force_signal not in FORCE_SIGNALS:
-            raise ValueError(f"force_signal must be one of {sorted(FORCE_SIGNALS)}, got "
-                             f"{self.force_signal!r}")
         super().validate()
-        if self.obs_dim != OBS_DIM + self.force_dim:
-            raise ValueError(f"obs_dim = {self.obs_dim} must be OBS_DIM + force_history·C = "
-                             f"{OBS_DIM} + {self.force_history}·{FORCE_SIGNALS[self.force_signal]} "
-                             f"= {OBS_DIM + self.force_dim} for force_signal {self.force_signal!r}")
-        if not self.force_period > 0:
-            raise ValueError(f"force_period must be > 0 s, got {self.force_period}")
+        validate_force_fields(self)
         if not self.future_force_weight >= 0:
             raise ValueError(f"future_force_weight must be >= 0, got {self.future_force_weight}")
 

@@ -8,6 +8,7 @@ from unireflex_drake.networks.diffusion_unet import DiffusionUnetBackbone
 from unireflex_drake.networks.flow_expert import FlowExpertBackbone
 from unireflex_drake.networks.force_aware import ForceVlaBackbone, TaVlaBackbone
 from unireflex_drake.networks.generative_backbone import BackboneConfig, GenerativeBackbone
+from unireflex_drake.networks.reactive_diffusion import ReactiveDiffusionBackbone
 from unireflex_drake.networks.world_action import WorldActionBackbone
 
 BACKBONES: dict[str, type[GenerativeBackbone]] = {
@@ -17,9 +18,11 @@ BACKBONES: dict[str, type[GenerativeBackbone]] = {
     # the monolithic force-aware baselines (Table 1's passive rows; no reflex, fixed impedance)
     "forcevla": ForceVlaBackbone,  # π0-style + a wrist-wrench-history token
     "tavla": TaVlaBackbone,  # π0-style + a joint-torque-history token, future torque auxiliary
+    "rdp": ReactiveDiffusionBackbone,  # latent diffusion + a force-conditioned GRU decoder
 }
-# The kinds that take force in their observation (``force_aware.py``): run without a reflex.
-FORCE_AWARE = tuple(k for k, cls in BACKBONES.items() if issubclass(cls, ForceVlaBackbone))
+# The kinds that take force in their observation (``force_aware.force_input``): run without a
+# reflex.
+FORCE_AWARE = tuple(k for k, cls in BACKBONES.items() if hasattr(cls.config_class, "force_signal"))
 
 
 def backbone_class(kind: str) -> type[GenerativeBackbone]:

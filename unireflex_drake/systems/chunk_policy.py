@@ -141,7 +141,12 @@ class ChunkPolicy(LeafSystem):
             lambda c, out: out.SetAtIndex(0, c.get_discrete_state(self._meta).value()[_CHUNK_COUNT]),
             {self.discrete_state_ticket(self._meta)})
 
+        self._declare_events()
+
+    def _declare_events(self) -> None:
+        """The initialization, sampling and (L > 0) promotion events (class docstring)."""
         self.DeclareInitializationDiscreteUpdateEvent(self._on_initialize)
+        chunk_period = self.chunk_period
         if self._latency == 0:
             self.DeclarePeriodicDiscreteUpdateEvent(chunk_period, chunk_period, self._on_sample_active)
         else:
@@ -187,17 +192,27 @@ class ChunkPolicy(LeafSystem):
                       self.interpolation == "linear", output.get_mutable_value())
 
     # ---- sampling -----------------------------------------------------------------------------
-    def _sample(self, context: Context, index: int) -> tuple[np.ndarray, np.ndarray]:
-        """Chunk number ``index`` from the current observation -> (chunk (T·A,), z (T·H,))."""
+    def _observation(self, context: Context) -> torch.Tensor:
+        """The observation now as the backbone takes it, (1, obs_dim); non-finite entries raise."""
         obs = self._obs_port.Eval(context)
         bad = np.flatnonzero(~np.isfinite(obs))
         if bad.size:
             raise RuntimeError(f"{self.get_name()}: input port 'observation' has non-finite entries "
                                f"at indices {bad.tolist()}: {obs[bad].tolist()} (t={context.get_time()})")
+        return torch.as_tensor(obs, dtype=self._dtype).unsqueeze(0)
+
+    def _sample(self, context: Context, index: int) -> tuple[np.ndarray, np.ndarray]:
+        """Chunk number ``index`` from the current observation -> (chunk (T·A,), z (T·H,))."""
+        obs_t = self._observation(context)
         with torch.inference_mode():
-            obs_t = torch.as_tensor(obs, dtype=self._dtype).unsqueeze(0)  # (1, obs_dim)
             actions, z = self._backbone.sample_chunk(obs_t, _generator(self._seed, index),
                                                      task=self._task)
+        return self._checked(actions, z, index, context.get_time())
+
+    def _checked(self, actions: torch.Tensor, z: torch.Tensor, index: int,
+                 t: float) -> tuple[np.ndarray, np.ndarray]:
+        """The backbone's (1, T, A) actions and (1, T, H) z of chunk ``index``, checked (shapes,
+        finite, rotations) -> flat (T·A,), (T·H,) float64."""
         for name, x, shape in [("actions", actions, (1, self._T, self._A)),
                                ("z", z, (1, self._T, self._H))]:
             if tuple(x.shape) != shape:
@@ -206,10 +221,9 @@ class ChunkPolicy(LeafSystem):
         z = z.detach().to(torch.float64).numpy().reshape(-1)  # (T·H,)
         for name, x in [("actions", actions), ("z", z)]:
             if not np.isfinite(x).all():
-                raise RuntimeError(f"backbone returned non-finite {name} for chunk {index} "
-                                   f"(t={context.get_time()})")
+                raise RuntimeError(f"backbone returned non-finite {name} for chunk {index} (t={t})")
         if self.interpolation == "linear":
-            self._check_rotations(actions.reshape(self._T, self._A), index, context.get_time())
+            self._check_rotations(actions.reshape(self._T, self._A), index, t)
         return actions, z
 
     def _check_rotations(self, actions: np.ndarray, index: int, t: float) -> None:

@@ -170,7 +170,7 @@ def _episodes_digest(episodes: Mapping[str, Sequence[Episode]],
 class Stage1Config:
     """Stage I training settings; every field but the bookkeeping ones must match to resume."""
 
-    kind: str = "dp"  # dp | flow | wam | forcevla | tavla (networks.registry.BACKBONES)
+    kind: str = "dp"  # dp | flow | wam | forcevla | tavla | rdp (networks.registry.BACKBONES)
     data: str = ""  # the dataset store
     out: str = ""  # the checkpoint (.safetensors); the training state goes to OUT.train_state.pt
     steps: int = 20000  # optimiser steps in all

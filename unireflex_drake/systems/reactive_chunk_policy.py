@@ -1,0 +1,143 @@
+"""The RDP-style baseline's policy: slow latent chunks, each next waypoint decoded with the wrench
+of the moment (``networks.reactive_diffusion``)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from pydrake.systems.framework import Context, DiscreteValues
+
+from unireflex_drake.networks.reactive_diffusion import WRENCH
+
+from .chunk_policy import _CHUNK_COUNT, _EPS, _SAMPLES, _T_ACTIVE, ChunkPolicy, _generator
+
+
+class ReactiveChunkPolicy(ChunkPolicy):
+    """``ChunkPolicy`` (same ports and timing) for a ``ReactiveDiffusionBackbone``: the slow
+    policy samples a latent chunk ℓ at the chunk rate; the fast GRU decoder turns it into
+    waypoints one action period at a time, each from the wrench measured then (the
+    observation's last 12 entries).
+
+    - at a sampling time the latent is drawn, the whole chunk decoded open loop (the wrench
+      held; ``sample_chunk``'s chunk) and the decoder's state after waypoint 0 kept with it;
+    - at every action boundary (t = n·action_period, and at initialization) the active chunk's
+      decoder is brought up to waypoint k + 1, k the action applied from now: the waypoint the
+      pose target now moves toward is decoded with the wrench now, the one at k is never
+      changed while the arm is heading to it. With latency L = action_period (the default),
+      waypoint j is decoded j action periods after its observation, as in training.
+
+    State (besides ChunkPolicy's): the decoder inputs u (T·H) and the GRU state (H) of the
+    active and the pending chunk, and the last waypoint decoded. z is the decoder's W_out input
+    as decoded so far. The latency must be a whole number of action periods (one event then
+    does the sampling, the promotion and the decoding of a boundary in that order).
+    """
+
+    def __init__(self, backbone, action_period: float = 0.1, execute_steps: int = 8,
+                 latency: float = 0.1, seed: int = 0, task: int | None = None,
+                 interpolation: str = "linear"):
+        if not (callable(getattr(backbone, "decode", None))
+                and callable(getattr(backbone, "sample_latent", None))):
+            raise TypeError(f"backbone {type(backbone).__name__} has no fast decoder (a "
+                            "networks.reactive_diffusion.ReactiveDiffusionBackbone has)")
+        steps = latency / action_period
+        if abs(steps - round(steps)) > 1e-9:
+            raise ValueError(f"latency {latency} s must be a whole number of action periods "
+                             f"({action_period} s) for the fast decoder's boundaries")
+        self._latency_steps = int(round(steps))
+        self._execute_steps = int(execute_steps)
+        super().__init__(backbone, action_period, execute_steps, latency, seed=seed, task=task,
+                         interpolation=interpolation)
+        T, H = self._T, self._H
+        self._u = {slot: self.DeclareDiscreteState(T * H) for slot in ("active", "pending")}
+        self._h = {slot: self.DeclareDiscreteState(H) for slot in ("active", "pending")}
+        self._decoded = self.DeclareDiscreteState(1)  # the last waypoint decoded (active chunk)
+
+    def _declare_events(self) -> None:
+        self.DeclareInitializationDiscreteUpdateEvent(self._on_initialize)
+        self.DeclarePeriodicDiscreteUpdateEvent(self._action_period, self._action_period,
+                                                self._on_boundary)
+
+    # ---- the slow step ------------------------------------------------------------------------
+    def _sample_latent(self, context: Context, index: int):
+        """Chunk ``index``: (chunk (T·A,), z (T·H,), u (T·H,), GRU state after waypoint 0 (H,))."""
+        obs = self._observation(context)  # (1, obs_dim)
+        with torch.inference_mode():
+            latent = self._backbone.sample_latent(obs, _generator(self._seed, index), task=self._task)
+            u = self._backbone.decoder_inputs(latent)  # (1, T, H)
+            actions, y = self._backbone.decode(u, obs[:, None, -WRENCH:].expand(-1, self._T, -1))
+        chunk, z = self._checked(actions, y, index, context.get_time())
+        u = u.to(torch.float64).numpy().reshape(-1)
+        return chunk, z, u, z[:self._H].copy()
+
+    def _store(self, state: DiscreteValues, slot: str, sample) -> None:
+        chunk, z, u, h = sample
+        active = slot == "active"
+        state.set_value(self._active if active else self._pending, chunk)
+        state.set_value(self._z_active if active else self._z_pending, z)
+        state.set_value(self._u[slot], u)
+        state.set_value(self._h[slot], h)
+        if active:
+            state.set_value(self._decoded, [0.0])
+
+    def _on_initialize(self, context: Context, state: DiscreteValues):
+        self._store(state, "active", self._sample_latent(context, 0))
+        state.get_mutable_vector(self._meta).SetFromVector([context.get_time(), 1.0, 1.0])
+        self._decode_ahead(context, state)
+
+    def _on_boundary(self, context: Context, state: DiscreteValues):
+        n = round(context.get_time() / self._action_period)  # the boundary's number
+        E, m = self._execute_steps, self._latency_steps
+        meta = state.get_mutable_vector(self._meta)
+        if n % E == 0:  # a sampling time k·P
+            index = self._samples_taken(context)
+            self._store(state, "active" if m == 0 else "pending", self._sample_latent(context, index))
+            if m == 0:
+                self._mark_active(context, meta)
+            meta.SetAtIndex(_SAMPLES, index + 1)
+        elif n > E and n % E == m:  # k·P + L: the pending chunk takes effect
+            xd = context.get_discrete_state()
+            for source, target in ((self._pending, self._active), (self._z_pending, self._z_active),
+                                   (self._u["pending"], self._u["active"]),
+                                   (self._h["pending"], self._h["active"])):
+                state.set_value(target, xd.get_vector(source).value())
+            state.set_value(self._decoded, [0.0])
+            self._mark_active(context, meta)
+        self._decode_ahead(context, state)
+
+    def _mark_active(self, context: Context, meta) -> None:
+        meta.SetAtIndex(_T_ACTIVE, context.get_time())
+        meta.SetAtIndex(_CHUNK_COUNT, context.get_discrete_state(self._meta).value()[_CHUNK_COUNT] + 1)
+
+    # ---- the fast step ------------------------------------------------------------------------
+    def _decode_ahead(self, context: Context, state: DiscreteValues) -> None:
+        """Decodes the active chunk (as `state` now holds it) up to waypoint k + 1 with the
+        wrench now."""
+        t = context.get_time()
+        t_active = state.get_vector(self._meta).GetAtIndex(_T_ACTIVE)
+        k = max(math.floor((t - t_active) / self._action_period + _EPS), 0)
+        target, done = min(k + 1, self._T - 1), int(state.get_vector(self._decoded).GetAtIndex(0))
+        if done >= target:
+            return
+        obs = self._observation(context)
+        T, A, H = self._T, self._A, self._H
+        u = torch.tensor(state.get_vector(self._u["active"]).value().reshape(1, T, H)[:, done + 1:target + 1],
+                            dtype=self._dtype)
+        h = torch.tensor(state.get_vector(self._h["active"]).value()[None], dtype=self._dtype)
+        with torch.inference_mode():
+            actions, y = self._backbone.decode(u, obs[:, None, -WRENCH:].expand(-1, u.shape[1], -1), h)
+        actions = actions.to(torch.float64).numpy().reshape(-1, A)
+        y = y.to(torch.float64).numpy().reshape(-1, H)
+        if not (np.isfinite(actions).all() and np.isfinite(y).all()):
+            raise RuntimeError(f"the fast decoder returned non-finite waypoints {done + 1}–{target} (t={t})")
+        if self.interpolation == "linear":
+            self._check_rotations(actions, self._samples_taken(context), t)
+        chunk = state.get_vector(self._active).value().copy()
+        z = state.get_vector(self._z_active).value().copy()
+        chunk[(done + 1) * A:(target + 1) * A] = actions.reshape(-1)
+        z[(done + 1) * H:(target + 1) * H] = y.reshape(-1)
+        state.set_value(self._active, chunk)
+        state.set_value(self._z_active, z)
+        state.set_value(self._h["active"], y[-1])
+        state.set_value(self._decoded, [float(target)])
