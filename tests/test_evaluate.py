@@ -64,7 +64,7 @@ def test_each_suite_draws_its_cells_and_their_scenarios_load(tmp_path):
     with pytest.raises(ValueError, match="unknown suite"):
         suite_specs("tables", plan)
     with pytest.raises(ValueError, match="kinds must be"):
-        SuitePlan(kinds=("rdp",))
+        SuitePlan(kinds=("act",))  # no such policy
     # "all": one episode per key; Peel Note's Table 1 episodes carry force_tracking's trace.
     every = plan_specs(["all"], plan)
     keys = [spec_key(s) for s in every]
