@@ -21,17 +21,18 @@ class ReactiveChunkPolicy(ChunkPolicy):
     observation's last 12 entries).
 
     - at a sampling time the latent is drawn, the whole chunk decoded open loop (the wrench
-      held; ``sample_chunk``'s chunk) and the decoder's state after waypoint 0 kept with it;
+      held; ``sample_chunk``'s chunk) and its decoder inputs u kept with it;
     - at every action boundary (t = n·action_period, and at initialization) the active chunk's
       decoder is brought up to waypoint k + 1, k the action applied from now: the waypoint the
       pose target now moves toward is decoded with the wrench now, the one at k is never
       changed while the arm is heading to it. With latency L = action_period (the default),
       waypoint j is decoded j action periods after its observation, as in training.
 
-    State (besides ChunkPolicy's): the decoder inputs u (T·H) and the GRU state (H) of the
-    active and the pending chunk, and the last waypoint decoded. z is the decoder's W_out input
-    as decoded so far. The latency must be a whole number of action periods (one event then
-    does the sampling, the promotion and the decoding of a boundary in that order).
+    State (besides ChunkPolicy's): the decoder inputs u (T·H) of the active and the pending
+    chunk, and the last waypoint decoded. z is the decoder's W_out input as decoded so far —
+    y_j, which is also the GRU's state after waypoint j, so the next step starts from it. The
+    latency must be a whole number of action periods (one event then does the sampling, the
+    promotion and the decoding of a boundary in that order).
     """
 
     def __init__(self, backbone, action_period: float = 0.1, execute_steps: int = 8,
@@ -51,7 +52,6 @@ class ReactiveChunkPolicy(ChunkPolicy):
                          interpolation=interpolation)
         T, H = self._T, self._H
         self._u = {slot: self.DeclareDiscreteState(T * H) for slot in ("active", "pending")}
-        self._h = {slot: self.DeclareDiscreteState(H) for slot in ("active", "pending")}
         self._decoded = self.DeclareDiscreteState(1)  # the last waypoint decoded (active chunk)
 
     def _declare_events(self) -> None:
@@ -61,54 +61,45 @@ class ReactiveChunkPolicy(ChunkPolicy):
 
     # ---- the slow step ------------------------------------------------------------------------
     def _sample_latent(self, context: Context, index: int):
-        """Chunk ``index``: (chunk (T·A,), z (T·H,), u (T·H,), GRU state after waypoint 0 (H,))."""
+        """Chunk ``index``, decoded open loop: (chunk (T·A,), z (T·H,), u (T·H,))."""
         obs = self._observation(context)  # (1, obs_dim)
         with torch.inference_mode():
             latent = self._backbone.sample_latent(obs, _generator(self._seed, index), task=self._task)
             u = self._backbone.decoder_inputs(latent)  # (1, T, H)
             actions, y = self._backbone.decode(u, obs[:, None, -WRENCH:].expand(-1, self._T, -1))
         chunk, z = self._checked(actions, y, index, context.get_time())
-        u = u.to(torch.float64).numpy().reshape(-1)
-        return chunk, z, u, z[:self._H].copy()
+        return chunk, z, u.to(torch.float64).numpy().reshape(-1)
 
-    def _store(self, state: DiscreteValues, slot: str, sample) -> None:
-        chunk, z, u, h = sample
-        active = slot == "active"
-        state.set_value(self._active if active else self._pending, chunk)
-        state.set_value(self._z_active if active else self._z_pending, z)
-        state.set_value(self._u[slot], u)
-        state.set_value(self._h[slot], h)
-        if active:
-            state.set_value(self._decoded, [0.0])
+    def _activate_decoded(self, context: Context, state: DiscreteValues, chunk, z, u) -> None:
+        """ChunkPolicy's activation, plus the chunk's decoder inputs; waypoint 0 is decoded."""
+        self._activate(context, state, chunk, z)
+        state.set_value(self._u["active"], u)
+        state.set_value(self._decoded, [0.0])
 
     def _on_initialize(self, context: Context, state: DiscreteValues):
-        self._store(state, "active", self._sample_latent(context, 0))
-        state.get_mutable_vector(self._meta).SetFromVector([context.get_time(), 1.0, 1.0])
+        self._activate_decoded(context, state, *self._sample_latent(context, 0))
+        state.get_mutable_vector(self._meta).SetAtIndex(_SAMPLES, 1.0)
         self._decode_ahead(context, state)
 
     def _on_boundary(self, context: Context, state: DiscreteValues):
         n = round(context.get_time() / self._action_period)  # the boundary's number
         E, m = self._execute_steps, self._latency_steps
-        meta = state.get_mutable_vector(self._meta)
         if n % E == 0:  # a sampling time k·P
             index = self._samples_taken(context)
-            self._store(state, "active" if m == 0 else "pending", self._sample_latent(context, index))
+            chunk, z, u = self._sample_latent(context, index)
             if m == 0:
-                self._mark_active(context, meta)
-            meta.SetAtIndex(_SAMPLES, index + 1)
+                self._activate_decoded(context, state, chunk, z, u)
+            else:
+                state.set_value(self._pending, chunk)
+                state.set_value(self._z_pending, z)
+                state.set_value(self._u["pending"], u)
+            state.get_mutable_vector(self._meta).SetAtIndex(_SAMPLES, index + 1)
         elif n > E and n % E == m:  # k·P + L: the pending chunk takes effect
             xd = context.get_discrete_state()
-            for source, target in ((self._pending, self._active), (self._z_pending, self._z_active),
-                                   (self._u["pending"], self._u["active"]),
-                                   (self._h["pending"], self._h["active"])):
-                state.set_value(target, xd.get_vector(source).value())
-            state.set_value(self._decoded, [0.0])
-            self._mark_active(context, meta)
+            self._activate_decoded(context, state, xd.get_vector(self._pending).value(),
+                                   xd.get_vector(self._z_pending).value(),
+                                   xd.get_vector(self._u["pending"]).value())
         self._decode_ahead(context, state)
-
-    def _mark_active(self, context: Context, meta) -> None:
-        meta.SetAtIndex(_T_ACTIVE, context.get_time())
-        meta.SetAtIndex(_CHUNK_COUNT, context.get_discrete_state(self._meta).value()[_CHUNK_COUNT] + 1)
 
     # ---- the fast step ------------------------------------------------------------------------
     def _decode_ahead(self, context: Context, state: DiscreteValues) -> None:
@@ -122,9 +113,11 @@ class ReactiveChunkPolicy(ChunkPolicy):
             return
         obs = self._observation(context)
         T, A, H = self._T, self._A, self._H
+        chunk = state.get_vector(self._active).value().copy()
+        z = state.get_vector(self._z_active).value().copy()
         u = torch.tensor(state.get_vector(self._u["active"]).value().reshape(1, T, H)[:, done + 1:target + 1],
-                            dtype=self._dtype)
-        h = torch.tensor(state.get_vector(self._h["active"]).value()[None], dtype=self._dtype)
+                         dtype=self._dtype)
+        h = torch.tensor(z[None, done * H:(done + 1) * H], dtype=self._dtype)  # y_done: the GRU's state
         with torch.inference_mode():
             actions, y = self._backbone.decode(u, obs[:, None, -WRENCH:].expand(-1, u.shape[1], -1), h)
         actions = actions.to(torch.float64).numpy().reshape(-1, A)
@@ -132,12 +125,10 @@ class ReactiveChunkPolicy(ChunkPolicy):
         if not (np.isfinite(actions).all() and np.isfinite(y).all()):
             raise RuntimeError(f"the fast decoder returned non-finite waypoints {done + 1}–{target} (t={t})")
         if self.interpolation == "linear":
-            self._check_rotations(actions, self._samples_taken(context), t)
-        chunk = state.get_vector(self._active).value().copy()
-        z = state.get_vector(self._z_active).value().copy()
+            chunk_index = int(state.get_vector(self._meta).GetAtIndex(_CHUNK_COUNT)) - 1
+            self._check_rotations(actions, chunk_index, t)
         chunk[(done + 1) * A:(target + 1) * A] = actions.reshape(-1)
         z[(done + 1) * H:(target + 1) * H] = y.reshape(-1)
         state.set_value(self._active, chunk)
         state.set_value(self._z_active, z)
-        state.set_value(self._h["active"], y[-1])
         state.set_value(self._decoded, [float(target)])
