@@ -16,6 +16,8 @@ def test_demo_shows_the_frozen_policy_failing_and_unireflex_succeeding(tmp_path,
     assert frozen["phase_I"] == unireflex["phase_I"] == 1.0
     assert frozen["phase_II"] == 0.0 and unireflex["phase_II"] == 1.0
     assert unireflex["safety_stops"] == 0.0 and unireflex["F_err"] < frozen["F_err"]
+    # Wipe (Curve)'s Phase II band: half to twice its 12.6 N target force.
+    assert summary["force_band_N"] == [0.5 * 12.6, 2.0 * 12.6]
     assert "wrote" in capsys.readouterr().out
 
 

@@ -45,12 +45,14 @@ def test_a_full_sweep_with_force_in_band_succeeds():
     assert result["phase_I"] == 1.0 and result["phase_II"] == 1.0
 
 
-@pytest.mark.parametrize("case", ["no force", "too hard", "off the line", "half the strip",
-                                  "hovering"])
+@pytest.mark.parametrize("case", ["no force", "a light touch", "too hard", "off the line",
+                                  "half the strip", "hovering"])
 def test_clear_phase_two_failures(case):
     pads, force = sweep(), np.full(200, 10.0)
     if case == "no force":
         force[:] = 0.5
+    elif case == "a light touch":  # what a frozen position policy presses: 3 N, F* = 10.5 N
+        force[:] = 3.0
     elif case == "too hard":
         force[:] = 80.0
     elif case == "off the line":
@@ -69,3 +71,25 @@ def test_lift_needs_the_wiper_held_and_high():
     assert wipe_incline.success(CFG, high, None)["phase_I"] == 1.0
     assert wipe_incline.success(CFG, low, None)["phase_I"] == 0.0
     assert wipe_incline.success(CFG, dropped, None)["phase_I"] == 0.0
+
+
+def test_the_force_band_is_relative_to_the_task_target_force():
+    """[0.5, 2]·F*: the same 6 N sweep passes at F* = 10.5 N and fails at F* = 13 N; 20 N
+    passes at 10.5 and fails at F* = 9; just inside and outside the lower edge."""
+    six, twenty = episode(sweep(), np.full(200, 6.0)), episode(sweep(), np.full(200, 20.0))
+    strong, weak = (wipe_incline.WipeInclineConfig(target_force=f) for f in (13.0, 9.0))
+    assert wipe_incline.success(CFG, six, None)["phase_II"] == 1.0
+    assert wipe_incline.success(strong, six, None)["phase_II"] == 0.0
+    assert wipe_incline.success(CFG, twenty, None)["phase_II"] == 1.0
+    assert wipe_incline.success(weak, twenty, None)["phase_II"] == 0.0
+    for factor, passed in ((0.51, 1.0), (0.49, 0.0)):
+        edge = episode(sweep(), np.full(200, factor * CFG.target_force))
+        assert wipe_incline.success(CFG, edge, None)["phase_II"] == passed
+
+
+@pytest.mark.parametrize("band", [[2.0, 30.0], [0.5, 0.9], [0.0, 2.0], [0.5, 1.5, 2.0]])
+def test_a_force_band_in_newtons_or_not_around_the_target_is_refused(band):
+    from unireflex_drake.tasks.wiping import WipeStripConfig
+
+    with pytest.raises(ValueError, match="multiples of the target force"):
+        WipeStripConfig(force_band=band)

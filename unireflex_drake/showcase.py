@@ -27,8 +27,8 @@ REFLEX_PORTS = tuple(f"{arm}_gate/{port}" for arm in ARMS for port in ("gate", "
 
 def run_one(scenario, backbone, reflex=None, progress: bool = False) -> dict:
     """{"result": ``evaluation.score_episode`` and the wall time, "arrays": the record,
-    "events", "safety", "contact": (force, engaged, target), "contact_arm", "axis"} of one
-    episode."""
+    "events", "safety", "contact": (force, engaged, target), "contact_arm", "axis", "band":
+    the force band [N] a wipe's Phase II asks for (None for the other tasks)} of one episode."""
     start = time.perf_counter()
     log = evaluate_episode_log(scenario, backbone, reflex, progress=progress,
                                ports=REFLEX_PORTS if reflex is not None else ())
@@ -38,7 +38,13 @@ def run_one(scenario, backbone, reflex=None, progress: bool = False) -> dict:
                                                  scenario.teleop)
     return {"result": result, "arrays": arrays, "events": log.events, "safety": log.safety,
             "contact": contact_force(scenario, arrays, log.layout, log.held_masses),
-            "contact_arm": script.contact_arm, "axis": script.contact_axis}
+            "contact_arm": script.contact_arm, "axis": script.contact_axis, "band": _force_band(scenario)}
+
+
+def _force_band(scenario) -> tuple[float, float] | None:
+    cfg = getattr(scenario, scenario.task)
+    strip = getattr(cfg, "strip", None)
+    return None if strip is None else tuple(b * cfg.target_force for b in strip.force_band)
 
 
 def compare_episode(task: str, seed: int, kind: str = "dp", duration: float | None = None,
@@ -93,6 +99,10 @@ def plot_comparison(comparison: dict, path=None):
                         transform=ax.get_xaxis_transform(), label="contact engaged")
         ax.plot(t, force, color="tab:blue", lw=1.2, label=f"measured ({arm} wrist, along the task axis)")
         ax.axhline(target, color="k", ls="--", lw=1.0, label=f"task target {target:g} N")
+        if run.get("band") is not None:
+            low, high = run["band"]
+            ax.axhspan(low, high, color="tab:green", alpha=0.08, lw=0,
+                       label=f"Phase II force band {low:.3g}–{high:.3g} N")
         if name == "unireflex":
             push = -(arrays[f"gru_reflex/{arm}.F_ref"] @ axis) * arrays[f"{arm}_gate/gate"][:, 0]
             ax.plot(t, push, color="tab:red", lw=1.0,
@@ -134,12 +144,14 @@ def plot_comparison(comparison: dict, path=None):
 
 
 def summary(comparison: dict) -> dict:
-    """The JSON summary: both runs' results and events."""
+    """The JSON summary: both runs' results and events, and a wipe's Phase II force band [N]."""
     def plain(value):
         if isinstance(value, (np.floating, np.integer)):
             return value.item()
         return value
+    band = comparison["frozen"].get("band")
     return {"task": comparison["task"], "seed": comparison["seed"], "kind": comparison["kind"],
+            "force_band_N": None if band is None else [float(b) for b in band],
             **{name: {"result": {k: plain(v) for k, v in comparison[name]["result"].items()},
                       "events": comparison[name]["events"], "safety": comparison[name]["safety"]}
                for name in ("frozen", "unireflex")}}

@@ -144,5 +144,6 @@ def success(cfg: WipeCurveConfig, arrays: dict, layout: TaskLayout) -> dict[str,
         x, y, z = np.asarray(p_B, float).T
         return np.stack([R * np.arctan2(x, z + R), y, np.hypot(x, z + R) - R], axis=1)
 
-    return wiping_success(cfg.strip, cfg.wiper, arrays, _board_points(cfg, R), coordinates,
+    return wiping_success(cfg.strip, cfg.wiper, cfg.target_force, arrays,
+                          _board_points(cfg, R), coordinates,
                           lambda s: surface_normal(R, s))

@@ -119,5 +119,6 @@ def teleop_script(layout: TaskLayout, cfg: WipeInclineConfig, teleop) -> TeleopS
 
 def success(cfg: WipeInclineConfig, arrays: dict, layout: TaskLayout) -> dict[str, float]:
     """Phase I: the wiper lifted; Phase II: the strip covered with force in band."""
-    return wiping_success(cfg.strip, cfg.wiper, arrays, _board_points(cfg), coordinates,
+    return wiping_success(cfg.strip, cfg.wiper, cfg.target_force, arrays,
+                          _board_points(cfg), coordinates,
                           lambda s: np.tile([0.0, 0.0, 1.0], (len(s), 1)))

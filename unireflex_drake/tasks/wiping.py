@@ -66,15 +66,24 @@ class WipeStripConfig:
     # Phase I: the held wiper's pad is lifted at least this high above the table [m].
     lift_height: float = 0.05
     # Phase II: the share of the strip's bins the pad centre passed over while the normal force
-    # was in force_band [N] must reach coverage_success.
+    # was in the band must reach coverage_success. The band is relative to the task's target
+    # force F* (``target_force``, the mean force of the demonstrations): the normal force must
+    # be within [force_band[0]·F*, force_band[1]·F*]. Why relative, and why half to twice F*:
+    # a wipe is judged by the force it cleans with, not by a touch. An absolute 2 N floor (what
+    # this test had) passed the frozen DP's 3–4 N skim against F* = 10.5–12.6 N: frozen and
+    # UniReflex succeeded and failed on the same seeds, so no force regulation could change the
+    # outcome. The demonstrator (press scale 0.75–1.3) passes this band in 50/50 episodes of
+    # each wipe (``benchmarks/demonstrator_success.py``, seeds 1000–1049).
     bins: int = 16
-    force_band: list[float] = field(default_factory=lambda: [2.0, 30.0])
+    force_band: list[float] = field(default_factory=lambda: [0.5, 2.0])
     coverage_success: float = 0.8
 
     def __post_init__(self):
-        if not (0 < self.force_band[0] < self.force_band[1] and 0 < self.coverage_success <= 1
+        if not (len(self.force_band) == 2 and 0 < self.force_band[0] < 1 < self.force_band[1]
+                and 0 < self.coverage_success <= 1
                 and self.bins >= 1 and self.length > 0 and self.lift_height > 0):
-            raise ValueError(f"strip needs 0 < force_band[0] < force_band[1], 0 < coverage_success "
+            raise ValueError(f"strip needs 0 < force_band[0] < 1 < force_band[1] (multiples of the "
+                             f"target force), 0 < coverage_success "
                              f"<= 1, bins >= 1, length > 0, lift_height > 0; got {self.force_band}, "
                              f"{self.coverage_success}, {self.bins}, {self.length}, {self.lift_height}")
 
@@ -209,22 +218,26 @@ def lift_success(strip: WipeStripConfig, keypoints_true: np.ndarray, held: np.nd
 
 
 def strip_coverage(strip: WipeStripConfig, pad_wiper: WiperConfig, s_y_h: np.ndarray,
-                   normal_force: np.ndarray) -> float:
+                   normal_force: np.ndarray, target_force: float) -> float:
     """Share of the strip's bins the pad centre passed over — within half a pad width of the
-    line and at most 5 mm off the surface — while the normal force was in the band."""
+    line and at most 5 mm off the surface — while the normal force [N] was in the band
+    (``strip.force_band`` times the task's `target_force`)."""
+    if not (np.isfinite(target_force) and target_force > 0):
+        raise ValueError(f"target_force must be finite and > 0, got {target_force}")
     s, y, h = np.asarray(s_y_h, float).T
     force = np.asarray(normal_force, float)
+    low, high = (b * target_force for b in strip.force_band)
     ok = ((np.abs(y - strip.line_y) <= pad_wiper.pad_size[1] / 2) & (np.abs(h) <= 0.005)
-          & (force >= strip.force_band[0]) & (force <= strip.force_band[1]))
+          & (force >= low) & (force <= high))
     bins = np.floor((s + strip.length / 2) / strip.length * strip.bins).astype(int)
     ok &= (bins >= 0) & (bins < strip.bins)
     return len(np.unique(bins[ok])) / strip.bins
 
 
-def wiping_success(strip: WipeStripConfig, wiper: WiperConfig, arrays: dict, board_points_B,
-                   coordinates: Callable, normal_B: Callable) -> dict[str, float]:
-    """Phase I (lift) and Phase II (coverage, counted only after a lift) from an episode.
-    Keypoint rows 0–1 are the wiper's, rows 2… the board's (known in the board frame as
+def wiping_success(strip: WipeStripConfig, wiper: WiperConfig, target_force: float, arrays: dict,
+                   board_points_B, coordinates: Callable, normal_B: Callable) -> dict[str, float]:
+    """Phase I (lift) and Phase II (coverage with the normal force within ``strip.force_band``
+    times `target_force`, counted only after a lift) from an episode. Keypoint rows 0–1 are the wiper's, rows 2… the board's (known in the board frame as
     `board_points_B`); `normal_B(s)` is the outward normal at strip coordinate s (board frame)."""
     kp = np.asarray(arrays["keypoints_true"], float).reshape(len(arrays["time"]), -1, 3)
     R_WB, p_WB = frame_from_points(kp[:, 2:], np.asarray(board_points_B, float))
@@ -233,6 +246,6 @@ def wiping_success(strip: WipeStripConfig, wiper: WiperConfig, arrays: dict, boa
     force_B = np.einsum("nji,nj->ni", R_WB, arrays["object_contact_forces"][:, :3])
     normal_force = np.einsum("ni,ni->n", force_B, normal_B(s_y_h[:, 0]))
     lifted = lift_success(strip, kp[:, 0], arrays["gripper"][:, 1])
-    coverage = strip_coverage(strip, wiper, s_y_h, normal_force)
+    coverage = strip_coverage(strip, wiper, s_y_h, normal_force, target_force)
     return {"phase_I": float(lifted), "phase_II": float(lifted and coverage >= strip.coverage_success),
             "strip_coverage": coverage}
