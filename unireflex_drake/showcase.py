@@ -38,10 +38,12 @@ def run_one(scenario, backbone, reflex=None, progress: bool = False) -> dict:
                                                  scenario.teleop)
     return {"result": result, "arrays": arrays, "events": log.events, "safety": log.safety,
             "contact": contact_force(scenario, arrays, log.layout, log.held_masses),
-            "contact_arm": script.contact_arm, "axis": script.contact_axis, "band": _force_band(scenario)}
+            "contact_arm": script.contact_arm, "axis": script.contact_axis,
+            "band": _force_band(scenario)}
 
 
 def _force_band(scenario) -> tuple[float, float] | None:
+    """(low, high) [N]: a wipe's Phase II band (``strip.force_band`` × its target force)."""
     cfg = getattr(scenario, scenario.task)
     strip = getattr(cfg, "strip", None)
     return None if strip is None else tuple(b * cfg.target_force for b in strip.force_band)
