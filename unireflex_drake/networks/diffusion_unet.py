@@ -159,6 +159,11 @@ def ddpm_loss(unet: ConditionalUnet1d, schedule: DDIMSchedule, x0: Tensor, cond:
     return masked_mse(unet(schedule.add_noise(x0, noise, k), k, cond), noise, mask)
 
 
+def observation_encoder(obs_dim: int, embed_dim: int) -> nn.Sequential:
+    """The observation MLP the U-Net is conditioned on: (B, obs_dim) -> (B, embed_dim)."""
+    return nn.Sequential(nn.Linear(obs_dim, 2 * embed_dim), nn.Mish(), nn.Linear(2 * embed_dim, embed_dim))
+
+
 class DiffusionUnetBackbone(GenerativeBackbone):
     """DP-style backbone (see the module docstring); z = final_conv[1]'s input, (B, H, T) -> (B, T, H)."""
 
@@ -169,8 +174,7 @@ class DiffusionUnetBackbone(GenerativeBackbone):
     def __init__(self, config: DiffusionUnetConfig | None = None, default_task: int | None = None):
         super().__init__(config or DiffusionUnetConfig(), default_task)
         c = self.config
-        self.obs_encoder = nn.Sequential(nn.Linear(c.obs_dim, 2 * c.obs_embed_dim), nn.Mish(),
-                                         nn.Linear(2 * c.obs_embed_dim, c.obs_embed_dim))
+        self.obs_encoder = observation_encoder(c.obs_dim, c.obs_embed_dim)
         self.task_embedding = nn.Embedding(self.num_tasks, c.task_embed_dim)
         self.unet = ConditionalUnet1d(c.action_dim, c.obs_embed_dim + c.task_embed_dim, c.down_dims,
                                       c.kernel_size, c.n_groups, c.step_embed_dim)

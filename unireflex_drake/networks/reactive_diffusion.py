@@ -34,7 +34,8 @@ from torch import Tensor, nn
 
 from unireflex_drake.networks.conditioning import OBS_DIM
 from unireflex_drake.networks.ddim import DDIMSchedule
-from unireflex_drake.networks.diffusion_unet import ConditionalUnet1d, ddim_sample, ddpm_loss
+from unireflex_drake.networks.diffusion_unet import (ConditionalUnet1d, ddim_sample, ddpm_loss,
+                                                     observation_encoder)
 from unireflex_drake.networks.force_aware import FORCE_SIGNALS, validate_force_fields
 from unireflex_drake.networks.generative_backbone import BackboneConfig, GenerativeBackbone, masked_mse
 
@@ -118,8 +119,7 @@ class ReactiveDiffusionBackbone(GenerativeBackbone):
         self.force_proj = nn.Linear(WRENCH, H)
         self.gru = nn.GRU(2 * H, H, batch_first=True)
         self.action_out = nn.Linear(H, c.action_dim)  # W_out
-        self.obs_encoder = nn.Sequential(nn.Linear(self.base_obs_dim, 2 * c.obs_embed_dim), nn.Mish(),
-                                         nn.Linear(2 * c.obs_embed_dim, c.obs_embed_dim))
+        self.obs_encoder = observation_encoder(self.base_obs_dim, c.obs_embed_dim)
         self.task_embedding = nn.Embedding(self.num_tasks, c.task_embed_dim)
         self.unet = ConditionalUnet1d(d, c.obs_embed_dim + c.task_embed_dim, c.down_dims,
                                       c.kernel_size, c.n_groups, c.step_embed_dim)
