@@ -25,13 +25,14 @@ REFLEX_PORTS = tuple(f"{arm}_gate/{port}" for arm in ARMS for port in ("gate", "
     f"{arm}_vic/stiffness" for arm in ARMS)
 
 
-def run_one(scenario, backbone, reflex=None, progress: bool = False) -> dict:
-    """{"result": ``evaluation.score_episode`` and the wall time, "arrays": the record,
-    "events", "safety", "contact": (force, engaged, target), "contact_arm", "axis", "band":
-    the force band [N] a wipe's Phase II asks for (None for the other tasks)} of one episode."""
+def run_one(scenario, backbone, reflex=None, progress: bool = False, ports=()) -> dict:
+    """{"result": ``evaluation.score_episode`` and the wall time, "arrays": the record (with
+    REFLEX_PORTS when there is a reflex, and `ports`), "events", "safety", "contact": (force,
+    engaged, target), "contact_arm", "axis", "band": the force band [N] a wipe's Phase II asks
+    for (None for the other tasks)} of one episode."""
     start = time.perf_counter()
     log = evaluate_episode_log(scenario, backbone, reflex, progress=progress,
-                               ports=REFLEX_PORTS if reflex is not None else ())
+                               ports=(REFLEX_PORTS if reflex is not None else ()) + tuple(ports))
     result = {**score_episode(scenario, log), "wall_s": time.perf_counter() - start}
     arrays = log.arrays
     script = TASKS[scenario.task].teleop_script(log.layout, getattr(scenario, scenario.task),
