@@ -44,10 +44,10 @@ def run_one(scenario, backbone, reflex=None, progress: bool = False, ports=()) -
 
 
 def _force_band(scenario) -> tuple[float, float] | None:
-    """(low, high) [N]: a wipe's Phase II band (``strip.force_band`` × its target force)."""
+    """(low, high) [N]: a wipe's Phase II band (``strip.force_band_N``)."""
     cfg = getattr(scenario, scenario.task)
     strip = getattr(cfg, "strip", None)
-    return None if strip is None else tuple(b * cfg.target_force for b in strip.force_band)
+    return None if strip is None else strip.force_band_N(cfg.target_force)
 
 
 def compare_episode(task: str, seed: int, kind: str = "dp", duration: float | None = None,

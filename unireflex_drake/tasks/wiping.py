@@ -87,6 +87,13 @@ class WipeStripConfig:
                              f"<= 1, bins >= 1, length > 0, lift_height > 0; got {self.force_band}, "
                              f"{self.coverage_success}, {self.bins}, {self.length}, {self.lift_height}")
 
+    def force_band_N(self, target_force: float) -> tuple[float, float]:
+        """(low, high) [N]: ``force_band`` times the task's `target_force` (finite, > 0)."""
+        if not (np.isfinite(target_force) and target_force > 0):
+            raise ValueError(f"target_force must be finite and > 0, got {target_force}")
+        low, high = self.force_band
+        return low * target_force, high * target_force
+
 
 @dataclass
 class WipeOperatorConfig:
@@ -221,12 +228,10 @@ def strip_coverage(strip: WipeStripConfig, pad_wiper: WiperConfig, s_y_h: np.nda
                    normal_force: np.ndarray, target_force: float) -> float:
     """Share of the strip's bins the pad centre passed over — within half a pad width of the
     line and at most 5 mm off the surface — while the normal force [N] was in the band
-    (``strip.force_band`` times the task's `target_force`)."""
-    if not (np.isfinite(target_force) and target_force > 0):
-        raise ValueError(f"target_force must be finite and > 0, got {target_force}")
+    (``strip.force_band_N(target_force)``)."""
     s, y, h = np.asarray(s_y_h, float).T
     force = np.asarray(normal_force, float)
-    low, high = (b * target_force for b in strip.force_band)
+    low, high = strip.force_band_N(target_force)
     ok = ((np.abs(y - strip.line_y) <= pad_wiper.pad_size[1] / 2) & (np.abs(h) <= 0.005)
           & (force >= low) & (force <= high))
     bins = np.floor((s + strip.length / 2) / strip.length * strip.bins).astype(int)
@@ -236,8 +241,9 @@ def strip_coverage(strip: WipeStripConfig, pad_wiper: WiperConfig, s_y_h: np.nda
 
 def wiping_success(strip: WipeStripConfig, wiper: WiperConfig, target_force: float, arrays: dict,
                    board_points_B, coordinates: Callable, normal_B: Callable) -> dict[str, float]:
-    """Phase I (lift) and Phase II (coverage with the normal force within ``strip.force_band``
-    times `target_force`, counted only after a lift) from an episode. Keypoint rows 0–1 are the wiper's, rows 2… the board's (known in the board frame as
+    """Phase I (lift) and Phase II (coverage with the normal force within
+    ``strip.force_band_N(target_force)``, counted only after a lift) from an episode. Keypoint
+    rows 0–1 are the wiper's, rows 2… the board's (known in the board frame as
     `board_points_B`); `normal_B(s)` is the outward normal at strip coordinate s (board frame)."""
     kp = np.asarray(arrays["keypoints_true"], float).reshape(len(arrays["time"]), -1, 3)
     R_WB, p_WB = frame_from_points(kp[:, 2:], np.asarray(board_points_B, float))
