@@ -88,6 +88,10 @@ def main():
             print(f"{name}, {args.task} seed {args.seed}: Phase I {r['phase_I']:.0f}, Phase II "
                   f"{r['phase_II']:.0f}, safe stops {r.get('safety_stops', 0):.0f}; {arm} arm, "
                   f"target force {target} N")
+            if "strip_bins" in r:  # a wipe: what became of each strip bin, start to end
+                print(f"  strip bins {r['strip_bins']} (W wiped, f force out of band, o off the "
+                      f"line, . not reached): coverage {r['strip_coverage']:.2f}, reached "
+                      f"{r['strip_reached']:.2f}")
             for j, p in zip(i, progress(args.task, cfg, run, i)):
                 line = (f"  t={t[j]:5.2f}  engaged={int(engaged[j])}  F={force[j]:5.1f} N  "
                         f"|f|={wrist[j]:5.1f} N  {p}  chunk target={np.array2string(chunk[j], precision=3)} m")

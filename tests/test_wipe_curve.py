@@ -38,7 +38,8 @@ def test_surface_normals_are_unit_and_orthogonal_to_the_arc():
 def test_sweeping_the_arc_with_force_in_band_succeeds():
     s = np.linspace(-0.09, 0.09, 200)
     result = wipe_curve.success(CFG, episode(s, np.full(200, 10.0)), LAYOUT_INFO)
-    assert result == {"phase_I": 1.0, "phase_II": 1.0, "strip_coverage": 1.0}
+    assert result == {"phase_I": 1.0, "phase_II": 1.0, "strip_coverage": 1.0, "strip_reached": 1.0,
+                      "strip_bins": "W" * 16}
 
 
 @pytest.mark.parametrize("case", ["hovering 1 cm", "pressing too hard", "a third of the arc"])

@@ -64,6 +64,32 @@ def test_clear_phase_two_failures(case):
     assert wipe_incline.success(CFG, episode(pads, force), layout=None)["phase_II"] == 0.0
 
 
+@pytest.mark.parametrize("case, bins, reached", [
+    ("in band", "W" * 16, 1.0),
+    ("a light touch", "f" * 16, 1.0),  # the pad went everywhere: only the force failed
+    ("off the line", "o" * 16, 0.0),
+    ("hovering", "." * 16, 0.0),
+    ("half the strip", "W" * 8 + "." * 8, 0.5),  # where the chunk took the pad: no force helps
+    ("light on the far half", "W" * 8 + "f" * 8, 1.0)])
+def test_each_strip_bin_says_why_it_was_not_wiped(case, bins, reached):
+    pads, force = sweep(), np.full(200, 10.0)
+    if case == "a light touch":
+        force[:] = 3.0
+    elif case == "off the line":
+        pads = sweep(y=CFG.strip.line_y + 0.06)
+    elif case == "hovering":
+        pads = sweep(h=0.02)
+    elif case == "half the strip":  # the sweep from s = −9 cm stops at the strip's middle
+        keep = pads[:, 0] < 0.0
+        pads, force = pads[keep], force[keep]
+    elif case == "light on the far half":
+        force[pads[:, 0] >= 0.0] = 3.0
+    result = wipe_incline.success(CFG, episode(pads, force), layout=None)
+    assert result["strip_bins"] == bins
+    assert result["strip_reached"] == reached
+    assert result["strip_coverage"] == bins.count("W") / 16
+
+
 def test_lift_needs_the_wiper_held_and_high():
     high = episode(sweep(3), np.zeros(3), pad_world=[0.45, -0.25, 0.08])
     low = episode(sweep(3), np.zeros(3), pad_world=[0.45, -0.25, 0.01])

@@ -136,7 +136,7 @@ def teleop_script(layout: TaskLayout, cfg: WipeCurveConfig, teleop) -> TeleopScr
     return wipe_script(layout, BOARD, pad_pose, teleop)
 
 
-def success(cfg: WipeCurveConfig, arrays: dict, layout: TaskLayout) -> dict[str, float]:
+def success(cfg: WipeCurveConfig, arrays: dict, layout: TaskLayout) -> dict[str, float | str]:
     """Phase I: the wiper lifted; Phase II: the curved strip covered with force in band."""
     R = layout.info["radius_m"]
 

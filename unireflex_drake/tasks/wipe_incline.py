@@ -117,7 +117,7 @@ def teleop_script(layout: TaskLayout, cfg: WipeInclineConfig, teleop) -> TeleopS
     return wipe_script(layout, BOARD, lambda s, depth: pad_pose(cfg, s, depth), teleop)
 
 
-def success(cfg: WipeInclineConfig, arrays: dict, layout: TaskLayout) -> dict[str, float]:
+def success(cfg: WipeInclineConfig, arrays: dict, layout: TaskLayout) -> dict[str, float | str]:
     """Phase I: the wiper lifted; Phase II: the strip covered with force in band."""
     return wiping_success(cfg.strip, cfg.wiper, cfg.target_force, arrays,
                           _board_points(cfg), coordinates,

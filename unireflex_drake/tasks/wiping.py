@@ -224,27 +224,41 @@ def lift_success(strip: WipeStripConfig, keypoints_true: np.ndarray, held: np.nd
     return bool(np.any((np.asarray(held) > 0.5) & (pad_z >= strip.lift_height)))
 
 
-def strip_coverage(strip: WipeStripConfig, pad_wiper: WiperConfig, s_y_h: np.ndarray,
-                   normal_force: np.ndarray, target_force: float) -> float:
-    """Share of the strip's bins the pad centre passed over — within half a pad width of the
-    line and at most 5 mm off the surface — while the normal force [N] was in the band
-    (``strip.force_band_N(target_force)``)."""
+# What became of each strip bin (``strip_bins``), best first: wiped (the pad centre over it,
+# on the line and the surface, with the normal force in the band), pressed out of the band
+# there, over it on the surface but never on the line, never over it on the surface — the
+# last two are where the pad went (the chunk's path), the second how hard it pressed.
+BIN_STATES = ("wiped", "force out of band", "off the line", "not reached")
+BIN_SYMBOLS = "Wfo."  # one character per state, for a strip drawn as text
+
+
+def strip_bins(strip: WipeStripConfig, pad_wiper: WiperConfig, s_y_h: np.ndarray,
+               normal_force: np.ndarray, target_force: float) -> np.ndarray:
+    """(bins,) int: each strip bin's state, an index into BIN_STATES, from the pad centre's
+    strip coordinates `s_y_h` (N, 3) = (along, across, height) and the normal force [N] (N,).
+    On the surface means at most 5 mm off it, on the line within half a pad width of it, in
+    the band within ``strip.force_band_N(target_force)``."""
     s, y, h = np.asarray(s_y_h, float).T
     force = np.asarray(normal_force, float)
     low, high = strip.force_band_N(target_force)
-    ok = ((np.abs(y - strip.line_y) <= pad_wiper.pad_size[1] / 2) & (np.abs(h) <= 0.005)
-          & (force >= low) & (force <= high))
     bins = np.floor((s + strip.length / 2) / strip.length * strip.bins).astype(int)
-    ok &= (bins >= 0) & (bins < strip.bins)
-    return len(np.unique(bins[ok])) / strip.bins
+    over = (bins >= 0) & (bins < strip.bins) & (np.abs(h) <= 0.005)
+    on_line = over & (np.abs(y - strip.line_y) <= pad_wiper.pad_size[1] / 2)
+    in_band = on_line & (force >= low) & (force <= high)
+    state = np.full(strip.bins, BIN_STATES.index("not reached"))
+    for name, sel in (("off the line", over), ("force out of band", on_line), ("wiped", in_band)):
+        state[np.unique(bins[sel])] = BIN_STATES.index(name)  # each test refines the one before
+    return state
 
 
 def wiping_success(strip: WipeStripConfig, wiper: WiperConfig, target_force: float, arrays: dict,
-                   board_points_B, coordinates: Callable, normal_B: Callable) -> dict[str, float]:
+                   board_points_B, coordinates: Callable, normal_B: Callable) -> dict[str, float | str]:
     """Phase I (lift) and Phase II (coverage with the normal force within
     ``strip.force_band_N(target_force)``, counted only after a lift) from an episode. Keypoint
     rows 0–1 are the wiper's, rows 2… the board's (known in the board frame as
-    `board_points_B`); `normal_B(s)` is the outward normal at strip coordinate s (board frame)."""
+    `board_points_B`); `normal_B(s)` is the outward normal at strip coordinate s (board frame).
+    Also ``strip_reached``, the share of bins the pad went over on the line at any force, and
+    ``strip_bins``, each bin's state as a BIN_SYMBOLS character (e.g. "WWWWWWff........")."""
     kp = np.asarray(arrays["keypoints_true"], float).reshape(len(arrays["time"]), -1, 3)
     R_WB, p_WB = frame_from_points(kp[:, 2:], np.asarray(board_points_B, float))
     pad_B = np.einsum("nji,nj->ni", R_WB, kp[:, 0] - p_WB)
@@ -252,6 +266,11 @@ def wiping_success(strip: WipeStripConfig, wiper: WiperConfig, target_force: flo
     force_B = np.einsum("nji,nj->ni", R_WB, arrays["object_contact_forces"][:, :3])
     normal_force = np.einsum("ni,ni->n", force_B, normal_B(s_y_h[:, 0]))
     lifted = lift_success(strip, kp[:, 0], arrays["gripper"][:, 1])
-    coverage = strip_coverage(strip, wiper, s_y_h, normal_force, target_force)
+    state = strip_bins(strip, wiper, s_y_h, normal_force, target_force)
+    coverage = float(np.mean(state == BIN_STATES.index("wiped")))
     return {"phase_I": float(lifted), "phase_II": float(lifted and coverage >= strip.coverage_success),
-            "strip_coverage": coverage}
+            "strip_coverage": coverage,
+            # the bins the pad went over on the line at any force: below coverage_success, no
+            # force regulation could have passed the test (where the chunk took the pad)
+            "strip_reached": float(np.mean(state <= BIN_STATES.index("force out of band"))),
+            "strip_bins": "".join(BIN_SYMBOLS[k] for k in state)}
