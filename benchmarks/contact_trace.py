@@ -11,7 +11,9 @@ Progress per task: Flip Chip Box the box's tilt [deg] (0 flat, 90 upright; a box
 upright on the wall reads below 90) and its centre (x, z) [m]; Plug Charger the plug tip in the
 socket frame [mm] (x, y across the mouth: it enters at |x|, |y| ≤ the 1 mm clearance; z below
 the mouth is negative); Peel Note the share of bonds broken; the wipes whether the force is
-inside the Phase II band (half to twice the target force).
+inside the Phase II band (half to twice the target force), and once per episode what became of
+each strip bin (``tasks.wiping.strip_bins``: wiped, pressed outside the band, off the line, or
+never reached — the last is where the chunk took the pad, which no force can change).
 """
 
 import argparse
@@ -19,6 +21,7 @@ import argparse
 import numpy as np
 
 from unireflex_drake.tasks import TASKS
+from unireflex_drake.tasks.wiping import BIN_STATES, BIN_SYMBOLS
 
 # The chunk's pose target of each arm's VIC (where the frozen policy sends the hand).
 TARGET_PORTS = ("left_vic/pose_target", "right_vic/pose_target")
@@ -89,9 +92,9 @@ def main():
                   f"{r['phase_II']:.0f}, safe stops {r.get('safety_stops', 0):.0f}; {arm} arm, "
                   f"target force {target} N")
             if "strip_bins" in r:  # a wipe: what became of each strip bin, start to end
-                print(f"  strip bins {r['strip_bins']} (W wiped, f force out of band, o off the "
-                      f"line, . not reached): coverage {r['strip_coverage']:.2f}, reached "
-                      f"{r['strip_reached']:.2f}")
+                legend = ", ".join(f"{c} {state}" for c, state in zip(BIN_SYMBOLS, BIN_STATES))
+                print(f"  strip bins {r['strip_bins']} ({legend}): coverage "
+                      f"{r['strip_coverage']:.2f}, reached {r['strip_reached']:.2f}")
             for j, p in zip(i, progress(args.task, cfg, run, i)):
                 line = (f"  t={t[j]:5.2f}  engaged={int(engaged[j])}  F={force[j]:5.1f} N  "
                         f"|f|={wrist[j]:5.1f} N  {p}  chunk target={np.array2string(chunk[j], precision=3)} m")
