@@ -9,8 +9,9 @@ A straight recipe (analysis/rate_sweep.py has the definitions):
 1. demonstrations of `task` logged at a rate every reflex period is a whole number of samples of
    (``teleop.log_period`` = 1 / lcm of the rates: 1 kHz for 25…500 Hz) in ``OUT/demos.zarr``
    (resumable; seeds 0…episodes−1);
-2. one reflex per rate, Stage II on those demonstrations over the shipped frozen DP backbone
-   (``OUT/reflex_{rate}hz.safetensors``; kept if there);
+2. one reflex per rate, Stage II on those demonstrations over the shipped frozen DP backbone,
+   the pose normaliser floored at the five tasks' spread (``Stage2Config.min_pose_std``: one
+   task's poses barely vary) (``OUT/reflex_{rate}hz.safetensors``; kept if there);
 3. the trials — every rate at L = 0.1 s, every latency at 100 Hz and without a reflex — on
    held-out seeds from 2000 (checked against the demonstrations' and checkpoints' seeds) with
    the task's disturbance on: ``unireflex evaluate``'s ``rates`` suite, on a process pool or
@@ -56,6 +57,7 @@ def main():
 
     from unireflex_drake.collect import collect
     from unireflex_drake.training.stage2 import Stage2Config, train_stage2
+    from unireflex_drake.training.stage2_data import MIN_POSE_STD_ONE_TASK
 
     if any(r != int(r) for r in args.rates):
         parser.error(f"--rates must be whole Hz, got {args.rates}")
@@ -73,7 +75,7 @@ def main():
             result = train_stage2(Stage2Config(backbone=backbone, data=str(store), out=str(path),
                                                cache_dir=str(out / "cache"), epochs=args.epochs,
                                                override=f"{{controllers: {{reflex: {{period: {1.0 / rate!r}}}}}}}",
-                                               tasks=[args.task]))
+                                               tasks=[args.task], min_pose_std=MIN_POSE_STD_ONE_TASK))
             print(f"{path}: test F_rel_L1 {result.metrics['all']['F_rel_L1']:.3f}, "
                   f"phi_cos {result.metrics['all']['phi_cos']:.3f}")
         reflexes[rate] = str(path)

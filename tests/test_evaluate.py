@@ -6,6 +6,7 @@ import json
 import math
 import os
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,7 +18,7 @@ from unireflex_drake.evaluate.episode import _recovery, spec_key
 from unireflex_drake.evaluate.heldout import TrainingSeedError, check_heldout, checkpoint_seeds
 from unireflex_drake.evaluate.report import (ablation_table, generalisation_table, phase_ii_matrix,
                                               recovery_table, success_table)
-from unireflex_drake.evaluate.runner import run_specs
+from unireflex_drake.evaluate.runner import run_specs, spec_digest
 from unireflex_drake.evaluate.suites import suite_specs
 from unireflex_drake.evaluation import episode_override
 from unireflex_drake.scenario import load_scenario
@@ -200,6 +201,31 @@ def test_a_rerun_runs_nothing_finished(every_suite):
     with pytest.raises(ValueError, match="other settings"):  # the same episodes, another duration
         evaluate(["success"], SuitePlan(trials=1, kinds=("dp",), tasks=("wipe_curve",), duration=2.0),
                  out, progress=False)
+
+
+def test_a_spec_digest_names_checkpoints_by_content_not_path(tmp_path):
+    """A results folder resumes on another clone (other paths, same files) and refuses its
+    records once a checkpoint is retrained in place; a frozen episode ignores the reflex file."""
+    (spec,) = suite_specs("success", SuitePlan(trials=1, kinds=("dp",), tasks=("wipe_curve",)))[1:]
+    assert spec["diagram"] == "unireflex"
+    moved = {}
+    for name in ("backbone", "reflex"):
+        moved[name] = tmp_path / "clone" / Path(spec[name]).name
+        moved[name].parent.mkdir(exist_ok=True)
+        shutil.copyfile(spec[name], moved[name])
+    elsewhere = {**spec, **{k: str(v) for k, v in moved.items()}}
+    assert spec_digest(elsewhere) == spec_digest(spec)
+    with open(moved["reflex"], "r+b") as f:  # one byte of the reflex changed: another checkpoint
+        f.seek(-1, os.SEEK_END)
+        last = f.read(1)
+        f.seek(-1, os.SEEK_END)
+        f.write(bytes([last[0] ^ 1]))
+    os.utime(moved["reflex"], ns=(0, 10**9))  # a new mtime
+    assert spec_digest(elsewhere) != spec_digest(spec)
+    frozen = {**spec, "diagram": "frozen"}
+    assert spec_digest({**frozen, "reflex": str(tmp_path / "absent.safetensors")}) == spec_digest(frozen)
+    with pytest.raises(FileNotFoundError, match="absent"):
+        spec_digest({**spec, "reflex": str(tmp_path / "absent.safetensors")})
 
 
 def test_ray_gives_the_local_pools_records(tmp_path):

@@ -102,6 +102,37 @@ def test_windows_layout_split_and_length(episodes, windows):
     assert phi_label(np.diag([0.2, 1.3, -0.1])[None]).tolist() == [[0.2, 1.0, 0.0]]
 
 
+def test_pose_normaliser_floors_follow_the_config(windows, checkpoints):
+    """min_pose_std floors every pose entry of the feedback and of the chunk-start pose, and
+    nothing else: a wider floor is max(std, floor) of the default's, same means and outputs."""
+    from unireflex_drake.networks import load_checkpoint
+    from unireflex_drake.training.stage2 import make_reflex
+    from unireflex_drake.training.stage2_data import MIN_POSE_STD_ONE_TASK
+
+    narrow, wide = windows.normalizer_stats(), windows.normalizer_stats(*MIN_POSE_STD_ONE_TASK)
+    position, rotation = MIN_POSE_STD_ONE_TASK
+    cols = feedback_slices()
+    for key, poses in (("feedback_std", [cols["left.tcp_pose"], cols["right.tcp_pose"]]),
+                       ("pose_std", [slice(0, 9), slice(9, 18)])):
+        for sl in poses:
+            got, base = wide[key][sl], narrow[key][sl]
+            assert np.allclose(got[:3], np.maximum(base[:3], position))
+            assert np.allclose(got[3:], np.maximum(base[3:], rotation))
+            assert (got[3:] >= rotation).all() and (base[3:] < rotation).any()  # the floor acts
+    gates = [cols["left.gate"], cols["right.gate"]]
+    assert all(np.array_equal(wide["feedback_std"][sl], narrow["feedback_std"][sl]) for sl in gates)
+    for key in ("feedback_mean", "pose_mean", "out_mean", "out_std"):
+        assert np.array_equal(wide[key], narrow[key])
+    config = Stage2Config(backbone=str(checkpoints["dp"]), out="unused.safetensors",
+                          override=TINY_REFLEX, min_pose_std=MIN_POSE_STD_ONE_TASK)
+    reflex = make_reflex(load_checkpoint(checkpoints["dp"]), windows, config)
+    assert np.allclose(reflex.feedback_std.numpy(), wide["feedback_std"])
+    assert np.allclose(reflex.pose_std.numpy(), wide["pose_std"])
+    for bad in ((0.0, 0.4), (0.05,), (0.05, float("nan"))):
+        with pytest.raises(ValueError, match="min_pose_std"):
+            Stage2Config(backbone="b", out="o", min_pose_std=bad).validate()
+
+
 def test_stage2_trains_only_the_reflex(trained, checkpoints):
     config, result, backbone, before = trained
     # Every backbone parameter bit-identical, no gradient, not trainable.
@@ -270,5 +301,11 @@ def test_cli_train_reflex(episodes, checkpoints, tmp_path, capsys):
     assert len(run.episodes()) == 2 and run.windows.task_names == run.backbone.task_names
     assert run.metrics()["all"]["contact_arm_samples"] > 0
     assert len(run.plot().axes) == 8
+    wide = tmp_path / "wide.safetensors"  # --min-pose-std reaches the checkpoint's normaliser
+    assert main(argv[:6] + [str(wide)] + argv[7:] + ["--min-pose-std", "0.05", "0.4"]) == 0
+    capsys.readouterr()
+    std, narrow = (t["feedback_std"].float().numpy() for t in (read_reflex(wide)[1], tensors))
+    assert (std[:3] >= 0.05 - 1e-4).all() and (std[3:9] >= 0.4 - 1e-3).all()  # fp16 storage
+    assert (narrow[3:9] < 0.39).any()  # the default floor left some below
     assert main(["train-reflex", "--backbone", str(tmp_path / "none.safetensors"), "--data", str(store),
                  "--out", str(tmp_path / "x.safetensors"), "--quiet"]) == 2

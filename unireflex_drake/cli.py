@@ -21,8 +21,8 @@
         its EMA weights, normaliser and config to OUT (safetensors). Resumable: the training
         state is kept in OUT.train_state.pt and a rerun of the same command continues from it.
     unireflex train-reflex --backbone CKPT --data PATH --out PATH [--epochs N] [--seed S]
-                           [--batch-size B] [--tasks T ...] [--half] [--threads N] [--overwrite]
-                           [--quiet]
+                           [--batch-size B] [--tasks T ...] [--min-pose-std POS ROT] [--half]
+                           [--threads N] [--overwrite] [--quiet]
         Stage II: trains the reflex on top of the frozen backbone CKPT (only the reflex's
         parameters are optimised) on every task of PATH, caching the backbone's latents beside
         OUT; writes the best-validation reflex to OUT and prints its held-out test metrics.
@@ -162,7 +162,8 @@ def _train_reflex(args) -> int:
     _torch_threads(args)
     config = Stage2Config(backbone=args.backbone, data=args.data, out=args.out, epochs=args.epochs,
                           seed=args.seed, batch_size=args.batch_size, half=args.half,
-                          tasks=list(args.tasks or []), override=args.override or "")
+                          tasks=list(args.tasks or []), override=args.override or "",
+                          **({"min_pose_std": tuple(args.min_pose_std)} if args.min_pose_std else {}))
     result = train_stage2(config, progress=not args.quiet, overwrite=args.overwrite)
     print(f"{result.out}: reflex of {result.num_parameters} parameters "
           f"({100 * result.num_parameters / result.backbone_parameters:.2f} % of the frozen "
@@ -287,6 +288,9 @@ def main(argv=None) -> int:
     reflex.add_argument("--override", default=None,
                         help="scenario YAML override of the controllers it will run with (rates, "
                              "latency, gate), e.g. \"{controllers: {reflex: {period: 0.02}}}\"")
+    reflex.add_argument("--min-pose-std", nargs=2, type=float, default=None, metavar=("POS", "ROT"),
+                        help="floors of the pose inputs' normaliser std, position [m] and 6-D "
+                             "rotation entries (default 0.01 0.05; one task: 0.05 0.4)")
     reflex.add_argument("--half", action="store_true", help="store the parameters in float16")
     reflex.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     reflex.add_argument("--overwrite", action="store_true", help="replace OUT")

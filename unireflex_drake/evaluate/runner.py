@@ -3,9 +3,11 @@
 ``OUT/episodes.jsonl`` gets one record per finished episode (``evaluate.episode.run_spec``),
 appended and fsynced as it finishes: a killed run loses nothing finished, and the same command
 reruns only what is missing. Each record carries its spec's digest (everything that decides
-the rollout: checkpoints' paths, duration, override, …): a folder whose record of an episode
-was made with other settings is refused, not silently mixed in. Specs may come from several
-invocations (one suite, then another): the folder holds their union.
+the rollout: the content of the checkpoints it runs, duration, override, …): a folder whose
+record of an episode was made with other settings, or with a checkpoint since retrained in
+place, is refused, not silently mixed in. Checkpoints count by content, not path, so a
+results folder resumes on any clone. Specs may come from several invocations (one suite,
+then another): the folder holds their union.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from functools import lru_cache
 from pathlib import Path
 from typing import Sequence
 
@@ -22,9 +25,28 @@ EPISODES = "episodes.jsonl"
 
 
 def spec_digest(spec: dict) -> str:
-    """sha256 of what decides an episode's rollout (its trace flag aside)."""
-    decisive = {k: v for k, v in spec.items() if k != "trace"}
+    """sha256 of what decides an episode's rollout: its spec less the trace flag and the
+    checkpoint paths, plus the sha256 of each checkpoint file it runs (``suites.networks``)."""
+    from .suites import networks
+
+    decisive = {k: v for k, v in spec.items() if k not in ("trace", "backbone", "reflex")}
+    decisive["networks"] = [file_sha256(path) for path in networks(spec)]
     return hashlib.sha256(json.dumps(decisive, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def file_sha256(path: str | Path) -> str:
+    """sha256 (hex) of a file's bytes, computed once per (path, size, mtime)."""
+    stat = Path(path).stat()  # FileNotFoundError names a missing checkpoint
+    return _file_sha256(str(Path(path).resolve()), stat.st_size, stat.st_mtime_ns)
+
+
+@lru_cache(maxsize=None)
+def _file_sha256(path: str, size: int, mtime_ns: int) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def finished_records(out: str | Path) -> list[dict]:

@@ -41,7 +41,8 @@ from unireflex_drake.networks.checkpoint import load_checkpoint
 from unireflex_drake.networks.reflex_checkpoint import backbone_digest, save_reflex
 from unireflex_drake.networks.reflex_gru import REFLEX_OUTPUT_DIM, REFLEX_SLICES, ReflexGRU
 from unireflex_drake.training.latent_cache import cached_latents
-from unireflex_drake.training.stage2_data import TEST, TRAIN, VAL, ReflexWindows
+from unireflex_drake.training.stage2_data import (MIN_POSITION_STD, MIN_ROTATION_STD, TEST, TRAIN,
+                                                  VAL, ReflexWindows)
 
 
 
@@ -77,6 +78,13 @@ class Stage2Config:
     latent_batch_size: int = 256
     half: bool = False  # store the parameters in float16
     tasks: list = field(default_factory=list)  # default: every task of the store
+    # Floors of the pose inputs' normaliser std, (position [m], 6-D rotation entries). The
+    # default suits the five tasks' spread (the shipped reflexes). One task's poses barely
+    # vary (Wipe (Curve): 0.017 m, rotations at the 0.05 floor), so the loop's small drift off
+    # the demonstrated poses reads as several std and the reflex's output leaves its range
+    # (the rate sweep's reflexes: a safe stop per episode, 0/20 recovered); the rate sweep
+    # floors at the five tasks' scale (stage2_data.MIN_POSE_STD_ONE_TASK).
+    min_pose_std: tuple = (MIN_POSITION_STD, MIN_ROTATION_STD)
 
     def validate(self) -> None:
         for name in ("epochs", "batch_size", "latent_batch_size"):
@@ -85,6 +93,10 @@ class Stage2Config:
         if not (self.lr > 0 and self.grad_clip > 0 and self.window_margin >= 0):
             raise ValueError(f"need lr, grad_clip > 0 and window_margin >= 0; got {self.lr}, "
                              f"{self.grad_clip}, {self.window_margin}")
+        floors = np.asarray(self.min_pose_std, dtype=float)
+        if floors.shape != (2,) or not (np.isfinite(floors).all() and (floors > 0).all()):
+            raise ValueError(f"Stage2Config.min_pose_std must be (position [m], rotation) floors "
+                             f"> 0, got {self.min_pose_std!r}")
         unknown = sorted(set(self.loss_weights) - {"pose", "force", "stiffness"})
         if unknown or any(float(w) < 0 for w in self.loss_weights.values()):
             raise ValueError(f"loss_weights takes pose, force, stiffness >= 0; got {self.loss_weights}")
@@ -158,7 +170,7 @@ def make_reflex(backbone: torch.nn.Module, windows: ReflexWindows, config: Stage
                            hidden_dim=config.controllers().reflex.hidden_dim,
                            fast_steps_per_action=config.fast_steps_per_action,
                            max_fast_steps=max(windows.steps, math.ceil(backbone.horizon * config.fast_steps_per_action)))
-    reflex.set_normalizer(**windows.normalizer_stats())
+    reflex.set_normalizer(**windows.normalizer_stats(*config.min_pose_std))
     reflex.contract = reflex_contract(config.scenario(), backbone)
     return reflex
 

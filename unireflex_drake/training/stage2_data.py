@@ -50,7 +50,11 @@ STAGE2_FIELDS = ("time", "phase", "keypoints", "x_slave", "x_master", "gripper",
 GRAVITY = np.array([0.0, 0.0, -9.81])
 # Normaliser floors (finding 5 of the closed-loop review: a holding arm's logged pose barely
 # moves, and a normaliser of its std blows a millimetre of sag under the VIC up to many std).
+# The pose floors are the default of Stage2Config.min_pose_std, which can widen them.
 MIN_POSITION_STD, MIN_ROTATION_STD = 0.01, 0.05  # [m], [1] (6-D rotation entries)
+# Wider pose floors for a one-task store: about the five tasks' spread (the shipped dp
+# reflex's pose std: positions 0.016-0.076 m, rotation entries 0.05-0.43).
+MIN_POSE_STD_ONE_TASK = (0.05, 0.4)  # [m], [1]
 MIN_DELTA_X_STD, MIN_FORCE_STD = 0.001, 1.0  # [m], [N]
 
 
@@ -252,9 +256,11 @@ class ReflexWindows:
     def indices(self, split: int) -> np.ndarray:
         return np.flatnonzero(self.split == split)
 
-    def normalizer_stats(self) -> dict[str, np.ndarray]:
+    def normalizer_stats(self, min_position_std: float = MIN_POSITION_STD,
+                         min_rotation_std: float = MIN_ROTATION_STD) -> dict[str, np.ndarray]:
         """ReflexGRU.set_normalizer keyword arguments from the TRAIN windows' valid samples:
-        the poses' std floored at MIN_POSITION_STD / MIN_ROTATION_STD, the gates unnormalised
+        the poses' std floored at `min_position_std` [m] / `min_rotation_std` (the 6-D
+        rotation entries; the feedback's and the chunk-start pose's alike), the gates unnormalised
         (0/1 already), Δx's and F_ref's statistics over the contact samples (g ≥ ½, where they
         are not zero), floored at MIN_DELTA_X_STD / MIN_FORCE_STD; Φ_K entries 0/1 (a sigmoid)."""
         train = self.indices(TRAIN)
@@ -273,9 +279,9 @@ class ReflexWindows:
             if name.endswith(".gate"):
                 fb_mean[sl], fb_std[sl] = 0.0, 1.0
             else:
-                fb_std[offset:offset + 3] = np.maximum(fb_std[offset:offset + 3], MIN_POSITION_STD)
+                fb_std[offset:offset + 3] = np.maximum(fb_std[offset:offset + 3], min_position_std)
                 fb_std[offset + 3:offset + size] = np.maximum(fb_std[offset + 3:offset + size],
-                                                              MIN_ROTATION_STD)
+                                                              min_rotation_std)
             offset += size
         out_mean, out_std = np.zeros(REFLEX_OUTPUT_DIM), np.ones(REFLEX_OUTPUT_DIM)
         target, gate = self.target[train], self.gate[train]
@@ -289,9 +295,9 @@ class ReflexWindows:
                 else:
                     out_std[sl] = floor
         pose_mean, pose_std = stats(self.pose0[train])
-        pose_std[[0, 1, 2, 9, 10, 11]] = np.maximum(pose_std[[0, 1, 2, 9, 10, 11]], MIN_POSITION_STD)
+        pose_std[[0, 1, 2, 9, 10, 11]] = np.maximum(pose_std[[0, 1, 2, 9, 10, 11]], min_position_std)
         rotation = [i for i in range(18) if i % 9 >= 3]
-        pose_std[rotation] = np.maximum(pose_std[rotation], MIN_ROTATION_STD)
+        pose_std[rotation] = np.maximum(pose_std[rotation], min_rotation_std)
         f32 = lambda x: np.asarray(x, np.float32)
         return dict(feedback_mean=f32(fb_mean), feedback_std=f32(fb_std), out_mean=f32(out_mean),
                     out_std=f32(out_std), pose_mean=f32(pose_mean), pose_std=f32(pose_std))
