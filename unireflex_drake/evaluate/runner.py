@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Sequence
 
 from .episode import spec_key
+from .suites import networks
 
 EPISODES = "episodes.jsonl"
 
@@ -27,8 +28,6 @@ EPISODES = "episodes.jsonl"
 def spec_digest(spec: dict) -> str:
     """sha256 of what decides an episode's rollout: its spec less the trace flag and the
     checkpoint paths, plus the sha256 of each checkpoint file it runs (``suites.networks``)."""
-    from .suites import networks
-
     decisive = {k: v for k, v in spec.items() if k not in ("trace", "backbone", "reflex")}
     decisive["networks"] = [file_sha256(path) for path in networks(spec)]
     return hashlib.sha256(json.dumps(decisive, sort_keys=True).encode()).hexdigest()[:16]
