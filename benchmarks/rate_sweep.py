@@ -2,13 +2,14 @@
 
     python benchmarks/rate_sweep.py [--task wipe_curve] [--rates 25 50 100 200 500]
         [--latencies 0.05 0.1 0.3] [--trials 6] [--episodes 40] [--epochs 20] [--workers 2]
-        [--ray-address ADDR] [--out out/rate_sweep]
+        [--demo-override YAML] [--ray-address ADDR] [--out out/rate_sweep]
 
 A straight recipe (analysis/rate_sweep.py has the definitions):
 
 1. demonstrations of `task` logged at a rate every reflex period is a whole number of samples of
    (``teleop.log_period`` = 1 / lcm of the rates: 1 kHz for 25…500 Hz) in ``OUT/demos.zarr``
-   (resumable; seeds 0…episodes−1);
+   (resumable; seeds 0…episodes−1), with `--demo-override` merged into their scenario (e.g.
+   the operator's force feedback, ``teleop/force_feedback.py``, and the task's disturbance);
 2. one reflex per rate, Stage II on those demonstrations over the shipped frozen DP backbone,
    the pose normaliser floored at the five tasks' spread (``Stage2Config.min_pose_std``: one
    task's poses barely vary) (``OUT/reflex_{rate}hz.safetensors``; kept if there);
@@ -25,12 +26,23 @@ import os
 import sys
 from pathlib import Path
 
+import yaml
+
 from unireflex_drake.analysis.rate_sweep import markdown_table, summarize
 from unireflex_drake.checkpoints import checkpoint_path
 from unireflex_drake.evaluate.heldout import check_heldout
 from unireflex_drake.evaluate.report import rate_rows, write_report
 from unireflex_drake.evaluate.runner import run_specs
-from unireflex_drake.evaluate.suites import NOMINAL_RATE, SuitePlan, suite_specs
+from unireflex_drake.evaluate.suites import NOMINAL_RATE, SuitePlan, as_override, suite_specs
+
+
+def merged(base: dict, extra: dict) -> dict:
+    """`base` with `extra` merged in, nested mappings key by key (`extra` wins)."""
+    out = dict(base)
+    for key, value in extra.items():
+        out[key] = merged(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) \
+            else value
+    return out
 
 
 def main():
@@ -45,6 +57,10 @@ def main():
     parser.add_argument("--duration", type=float, default=12.0)
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     parser.add_argument("--ray-address", default=None, help="run the trials as Ray tasks there")
+    parser.add_argument("--demo-override", default=None,
+                        help="YAML merged into the demonstrations' scenario, e.g. the operator's force "
+                             "feedback and the task's disturbance: \"{teleop: {force_feedback: {gain: 0.015}}, "
+                             "wipe_curve: {disturbance: {enabled: true}}}\"")
     parser.add_argument("--out", default="out/rate_sweep")
     args = parser.parse_args()
     if NOMINAL_RATE not in args.rates:
@@ -63,8 +79,9 @@ def main():
         parser.error(f"--rates must be whole Hz, got {args.rates}")
     log_period = 1.0 / math.lcm(*(int(r) for r in args.rates))  # a whole divisor of every period
     store = out / "demos.zarr"
-    collect(args.task, store, episodes=args.episodes, workers=args.workers,
-            override=f"{{teleop: {{log_period: {log_period!r}, sample_period: {log_period!r}}}}}")
+    override = merged(yaml.safe_load(args.demo_override or "{}") or {},
+                      {"teleop": {"log_period": log_period, "sample_period": log_period}})
+    collect(args.task, store, episodes=args.episodes, workers=args.workers, override=as_override(override))
 
     # 2. one reflex per rate
     torch.set_num_threads(args.workers)

@@ -21,3 +21,25 @@ def test_summary_table_and_plot():
     assert "none (chunk only)" in text and "| 100 Hz | 0.1 | 3 | 2 | 2 | 0.30 (0.25–0.35) |" in text
     fig = plot_sweep(table, 0.1, 100.0)
     assert len(fig.axes) == 4
+
+
+def test_the_sweeps_demonstration_override_keeps_its_log_rate():
+    """benchmarks/rate_sweep.py --demo-override: the user's YAML and the sweep's log period
+    merged key by key (both under teleop), loadable as one scenario override."""
+    import yaml
+
+    from benchmark_scripts import load_benchmark
+    from unireflex_drake.evaluate.suites import as_override
+    from unireflex_drake.scenario import load_scenario
+
+    sweep = load_benchmark("rate_sweep")
+    user = yaml.safe_load("{teleop: {force_feedback: {gain: 0.015}, log_period: 0.5}, "
+                          "wipe_curve: {disturbance: {enabled: true}}}")
+    merged = sweep.merged(user, {"teleop": {"log_period": 0.002, "sample_period": 0.002}})
+    assert merged == {"teleop": {"force_feedback": {"gain": 0.015}, "log_period": 0.002,
+                                 "sample_period": 0.002},
+                      "wipe_curve": {"disturbance": {"enabled": True}}}
+    assert user["teleop"]["log_period"] == 0.5  # the inputs are left as they were
+    scenario = load_scenario("wipe_curve_demo", override=as_override(merged))
+    assert scenario.teleop.force_feedback.gain == 0.015 and scenario.teleop.log_period == 0.002
+    assert scenario.wipe_curve.disturbance.enabled

@@ -137,6 +137,7 @@ RANGES: tuple[tuple[str, Range | None], ...] = (
     ("*friction", _r(0, 10)),
     # dimensionless and the remaining lengths
     ("teleop.press_depth_variation", _r(0, 1)),
+    ("teleop.force_feedback.gain", _r(0, 1, "m/(N s)")),
     ("teleop.label_epsilon", _r(0, 1, open_lo=True)),
     ("*.operator.speed", _r(0, 10, open_lo=True)),
     ("*.operator.press_scale", _r(0, 10, open_lo=True)),

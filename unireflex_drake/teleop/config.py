@@ -3,6 +3,8 @@
 
 from dataclasses import dataclass, field
 
+from .force_feedback import ForceFeedbackConfig
+
 LABEL_MODES = ("diagonal", "outer")
 
 
@@ -34,6 +36,9 @@ class TeleopConfig:
     label_epsilon: float = 0.05
     # Normal contact force that marks the start of Phase II [N].
     contact_threshold: float = 1.0
+    # The operator's force feedback on the contact arm's master (off by default: the script's
+    # depth alone, open loop in force).
+    force_feedback: ForceFeedbackConfig = field(default_factory=ForceFeedbackConfig)
 
     def __post_init__(self):
         required = {"settle", "reach", "grasp", "lift", "transfer", "approach", "pass", "retreat"}
@@ -49,6 +54,7 @@ class TeleopConfig:
             raise ValueError(f"teleop needs press_depth >= 0, 0 <= press_depth_variation < 1, "
                              f"passes >= 1; got {self.press_depth}, {self.press_depth_variation}, "
                              f"{self.passes}")
+        self.force_feedback.__post_init__()
         if not 0 < self.sample_period <= self.log_period:
             raise ValueError(f"teleop needs 0 < sample_period <= log_period, got "
                              f"{self.sample_period}, {self.log_period}")

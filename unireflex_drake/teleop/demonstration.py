@@ -18,6 +18,7 @@ from ..models.arm_plant import make_arm_control_plant
 from ..station.bimanual_station import ARMS, MakeBimanualStation, arm_base_pose
 from ..pose import pose_from_transform
 from ..tasks import TASKS
+from .force_feedback import ForceFeedbackMaster
 from .labels import intent_labels, virtual_stiffness
 from .master import sample_master
 from .script import TeleopScript
@@ -55,7 +56,9 @@ class Demonstration:
     contact arm's script segment of each sample; ``contact_axis`` (3,) and ``contact_arm`` come
     from the task's script; ``held_weight`` (3,) is the weight of what the contact arm holds
     (in its wrist reading while held) [N]; ``info`` the sampled task variables; ``success``
-    the task's physical Phase I / Phase II tests (Phase II counts only after Phase I)."""
+    the task's physical Phase I / Phase II tests (Phase II counts only after Phase I);
+    ``operator_depth`` (N,) the force feedback's correction δ [m] (``force_feedback.py``; None
+    when it is off)."""
 
     arrays: dict[str, np.ndarray]
     segment: np.ndarray
@@ -64,6 +67,7 @@ class Demonstration:
     held_weight: np.ndarray
     info: dict
     success: dict[str, float] = field(default_factory=dict)
+    operator_depth: np.ndarray | None = None
 
     @property
     def times(self) -> np.ndarray:
@@ -129,16 +133,27 @@ def run_task_demonstration(scenario, progress: bool = True) -> Demonstration:
             q_master[arm] = PiecewisePolynomial(q0.reshape(7, 1))
     t_end = max(float(m.times[-1]) for m in masters.values())
 
-    # 2. The slaves: the plant's joint PD tracks the master, on top of gravity compensation
-    #    computed from each arm's control model.
+    # 2. The slaves: the plant's joint PD tracks the master (the contact arm's with the
+    #    operator's force correction when ``teleop.force_feedback`` is on), on top of gravity
+    #    compensation computed from each arm's control model.
     control_plants = []  # InverseDynamics keeps a reference: they must outlive the simulation
+    feedback = None
     for arm in ARMS:
         if arm in masters:
             source = TrajectorySource(q_master[arm], 1)
         else:
             source = ConstantVectorSource(np.concatenate([station.initial_positions[arm], np.zeros(7)]))
-        builder.Connect(builder.AddNamedSystem(f"{arm}_master", source).get_output_port(),
-                        station.GetInputPort(f"{arm}.desired_state"))
+        master = builder.AddNamedSystem(f"{arm}_master", source).get_output_port()
+        if arm == script.contact_arm and cfg.force_feedback.enabled and arm in masters:
+            feedback = builder.AddNamedSystem(f"{arm}_operator_force_feedback", ForceFeedbackMaster(
+                cfg.force_feedback, *kinematics[arm], script.contact_axis,
+                getattr(scenario, scenario.task).target_force,
+                held_weight(station, arm), contact_windows(masters[arm], script.contact_segments),
+                cfg.contact_threshold))
+            builder.Connect(master, feedback.get_input_port(0))
+            builder.Connect(station.GetOutputPort(f"{arm}.wrench"), feedback.get_input_port(1))
+            master = feedback.GetOutputPort("desired_state")
+        builder.Connect(master, station.GetInputPort(f"{arm}.desired_state"))
         control_plants.append(make_arm_control_plant(arm_base_pose(station_cfg, arm),
                                                      payload=station.load_setting(arm))[0])
         gravity = builder.AddNamedSystem(f"{arm}_gravity_compensation", InverseDynamics(
@@ -152,6 +167,10 @@ def run_task_demonstration(scenario, progress: bool = True) -> Demonstration:
                          for port in ("tcp_pose", "tcp_velocity", "wrench", "state")]
             + ["keypoints", "keypoints_true", "object_contact_forces"]
             + (["task_state"] if station.HasOutputPort("task_state") else [])}
+    if feedback is not None:  # the master the labels are taken from is the corrected one
+        logs["master_correction"] = LogVectorOutput(feedback.GetOutputPort("desired_state"), builder,
+                                                    cfg.log_period)
+        logs["operator_depth"] = LogVectorOutput(feedback.GetOutputPort("depth"), builder, cfg.log_period)
     diagram = builder.Build()
 
     # 4. Simulate, closing and opening grasps in the middle of their script segments.
@@ -199,12 +218,15 @@ def _assemble(scenario, station, script, masters, q_master, logs, context, chang
     stiffness = np.asarray(scenario.station.pd_stiffness, float)
     arrays["x_master"] = np.empty((n, 2, 9))
     arrays["K_virtual"] = np.empty((n, 2, 3, 3))
+    corrected = data["master_correction"].data().T[:n, :7] if "master_correction" in data else None
     for a, arm in enumerate(ARMS):
         plant, tcp = kinematics[arm]
         plant_context = plant.CreateDefaultContext()
         world = plant.world_frame()
         for i, t in enumerate(times):
-            plant.SetPositions(plant_context, q_master[arm].value(t).ravel())
+            q_m = corrected[i] if corrected is not None and arm == script.contact_arm \
+                else q_master[arm].value(t).ravel()
+            plant.SetPositions(plant_context, q_m)
             arrays["x_master"][i, a] = pose_from_transform(tcp.CalcPoseInWorld(plant_context))
             plant.SetPositions(plant_context, arrays["state"][i, a, :7])
             J_v = plant.CalcJacobianTranslationalVelocity(
@@ -228,11 +250,11 @@ def _assemble(scenario, station, script, masters, q_master, logs, context, chang
     contact_master = masters[script.contact_arm]
     segment = contact_master.segment[np.minimum(np.searchsorted(contact_master.times, times),
                                                 len(contact_master.times) - 1)]
-    held = [g.object_name for g in layout.grasps if g.arm == script.contact_arm]
-    held_mass = sum(station.plant.GetBodyByName(name).default_mass() for name in held[:1])
     demo = Demonstration(arrays=arrays, segment=segment, contact_axis=script.contact_axis,
                          contact_arm=script.contact_arm,
-                         held_weight=held_mass * np.array([0.0, 0.0, -9.81]), info=dict(layout.info))
+                         held_weight=held_weight(station, script.contact_arm), info=dict(layout.info),
+                         operator_depth=(data["operator_depth"].data()[0, :n]
+                                         if "operator_depth" in data else None))
     # Phase II: from the first contact (the ground-truth force on the task's first contact pair)
     # in a contact segment until the retreat.
     arrays["phase"] = np.full(n, PHASE_I)
@@ -247,3 +269,19 @@ def _assemble(scenario, station, script, masters, q_master, logs, context, chang
     arrays["phase"][segment == "retreat"] = RETREAT
     demo.success = TASKS[scenario.task].success(getattr(scenario, scenario.task), arrays, layout)
     return demo
+
+
+def held_weight(station, arm: str) -> np.ndarray:
+    """(3,) the weight [N] of the (first) object `arm` grasps in the layout, as its wrist reads
+    it while held (zero if it grasps none)."""
+    held = [g.object_name for g in station.layout.grasps if g.arm == arm]
+    mass = sum(station.plant.GetBodyByName(name).default_mass() for name in held[:1])
+    return mass * np.array([0.0, 0.0, -9.81])
+
+
+def contact_windows(master, contact_segments) -> list[tuple[float, float]]:
+    """(start, end) [s] of each run of consecutive `contact_segments` in `master`'s script."""
+    inside = np.isin(master.segment, contact_segments)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], inside.astype(int), [0]])))
+    times = np.concatenate([[0.0], master.times])  # sample i covers (times[i-1], times[i]]
+    return [(float(times[a]), float(times[b])) for a, b in zip(edges[::2], edges[1::2])]
