@@ -17,7 +17,6 @@ configuration (damped least squares), δ is part of the master the labels are ta
 (x_m, hence Δx and F_intent), as a human's correction would be.
 """
 
-
 from dataclasses import dataclass
 
 import numpy as np
