@@ -65,8 +65,8 @@ class ForceFeedbackMaster(LeafSystem):
 
     ``master_state`` (14): the scripted master [q; v]. ``wrench`` (6): the arm's wrist wrench
     [τ; f], world frame. ``desired_state`` (14): [q + δq; v], δq = J_v⁺·(−axis·δ).
-    ``depth`` (1): δ [m]. State (discrete, updated every `period`): δ and whether the contact
-    has been engaged in the current window. `windows`: the (start, end) times [s] of the
+    ``depth`` (1): δ [m]. State (discrete, updated every `period`): δ, whether the contact
+    has been engaged in the current window, and δq (7), J_v⁺ taken at the update. `windows`: the (start, end) times [s] of the
     contact segments; `threshold` [N]: the force on the wrist that engages the contact.
     """
 
@@ -89,7 +89,7 @@ class ForceFeedbackMaster(LeafSystem):
         self._plant_context = control_plant.CreateDefaultContext()
         self._master = self.DeclareVectorInputPort("master_state", 14)
         self._wrench = self.DeclareVectorInputPort("wrench", 6)
-        self._state = self.DeclareDiscreteState(BasicVector([0.0, 0.0]))  # δ, engaged
+        self._state = self.DeclareDiscreteState(BasicVector(np.zeros(9)))  # δ, engaged, δq (7)
         self.DeclarePeriodicDiscreteUpdateEvent(config.period, 0.0, self._update)
         self.DeclareVectorOutputPort("desired_state", 14, self._calc_desired,
                                      prerequisites_of_calc={self.xd_ticket(), self._master.ticket()})
@@ -107,7 +107,7 @@ class ForceFeedbackMaster(LeafSystem):
         return any(a <= t < b for a, b in self._windows)
 
     def _update(self, context, discrete_state):
-        delta, engaged = context.get_discrete_state(self._state).value()
+        delta, engaged = context.get_discrete_state(self._state).value()[:2]
         T, cfg = self._cfg.period, self._cfg
         if not self._in_window(context.get_time()):
             delta, engaged = delta * max(0.0, 1.0 - T / cfg.release_time), 0.0
@@ -119,17 +119,16 @@ class ForceFeedbackMaster(LeafSystem):
                                       cfg.max_depth))
             else:
                 delta *= max(0.0, 1.0 - T / cfg.release_time)
-        discrete_state.set_value(self._state, [delta, engaged])
-
-    def _calc_desired(self, context, output):
-        x = self._master.Eval(context)
-        q, v = x[:7], x[7:]
-        delta = self.depth(context)
-        if delta != 0.0:
-            self._plant.SetPositions(self._plant_context, q)
+        dq = np.zeros(7)
+        if delta != 0.0:  # the joint offset, at the master's configuration now
+            self._plant.SetPositions(self._plant_context, self._master.Eval(context)[:7])
             world = self._plant.world_frame()
             J = self._plant.CalcJacobianTranslationalVelocity(
                 self._plant_context, JacobianWrtVariable.kQDot, self._tcp, np.zeros(3), world, world)
             dq = J.T @ np.linalg.solve(J @ J.T + _DLS_DAMPING ** 2 * np.eye(3), -self._axis * delta)
-            q = q + dq
-        output.SetFromVector(np.concatenate([q, v]))
+        discrete_state.set_value(self._state, np.concatenate([[delta, engaged], dq]))
+
+    def _calc_desired(self, context, output):
+        x = self._master.Eval(context)
+        dq = context.get_discrete_state(self._state).value()[2:]
+        output.SetFromVector(np.concatenate([x[:7] + dq, x[7:]]))
