@@ -51,11 +51,11 @@ class Clock(LeafSystem):
                                      {self.time_ticket()})
 
 
-def build(latency, execute_steps=4, seed=0):
+def build(latency, execute_steps=4, seed=0, action_clock="activation"):
     """ClockBackbone's poses are not rotations: the timing tests hold each action."""
     builder = DiagramBuilder()
     policy = builder.AddSystem(ChunkPolicy(ClockBackbone(), 0.1, execute_steps, latency, seed,
-                                           interpolation="hold"))
+                                           interpolation="hold", action_clock=action_clock))
     clock = builder.AddSystem(Clock())
     builder.Connect(clock.get_output_port(), policy.GetInputPort("observation"))
     diagram = builder.Build()
@@ -70,21 +70,24 @@ def read(policy, ctx):
     return {n: policy.GetOutputPort(n).Eval(ctx).copy() for n in names}
 
 
-def expected(t, P, L, execute_steps):
+def expected(t, P, L, execute_steps, action_clock="activation"):
     """(sampling time, step index, chunk count) of the chunk applied at t under Drake semantics:
-    chunk k >= 1 is sampled at k·P, takes effect at a_k = k·P + L and is seen strictly after a_k."""
+    chunk k >= 1 is sampled at k·P, takes effect at a_k = k·P + L and is seen strictly after a_k;
+    its steps count from a_k ("activation") or from k·P ("sample")."""
     k = 0
     while t > (k + 1) * P + L + 1e-12:
         k += 1
     a_k = 0.0 if k == 0 else k * P + L
-    step = min(math.floor((t - a_k) / 0.1 + 1e-9), T - 1)
+    t_0 = a_k if action_clock == "activation" else k * P
+    step = min(math.floor((t - t_0) / 0.1 + 1e-9), T - 1)
     return k * P, step, k + 1
 
 
+@pytest.mark.parametrize("action_clock", ["activation", "sample"])
 @pytest.mark.parametrize("latency, execute_steps", [(0.1, 4), (0.25, 4), (0.0, 4), (0.0, 6), (0.5, 6)])
-def test_chunks_switch_exactly_at_kP_plus_L(latency, execute_steps):
+def test_chunks_switch_exactly_at_kP_plus_L(latency, execute_steps, action_clock):
     P = 0.1 * execute_steps
-    policy, sim, ctx = build(latency, execute_steps)
+    policy, sim, ctx = build(latency, execute_steps, action_clock=action_clock)
     times = set(np.round(0.005 + 0.01 * np.arange(300), 6))  # never on an action boundary
     for k in range(1, 5):  # each switch: just before, exactly at, just after
         a_k = (P + latency) + (k - 1) * P  # the event time as Drake computes it (offset + n·period)
@@ -93,7 +96,7 @@ def test_chunks_switch_exactly_at_kP_plus_L(latency, execute_steps):
     for t in sorted(times):
         sim.AdvanceTo(t)
         y = read(policy, ctx)
-        t_sample, step, count = expected(t, P, latency, execute_steps)
+        t_sample, step, count = expected(t, P, latency, execute_steps, action_clock)
         assert y["chunk_count"][0] == count, t
         assert y["step_in_chunk"][0] == step, t
         assert y["left.pose_target"][0] == pytest.approx(t_sample, abs=1e-12), t
@@ -104,6 +107,76 @@ def test_chunks_switch_exactly_at_kP_plus_L(latency, execute_steps):
         np.testing.assert_array_equal(z[:, 1], np.arange(T))
         switches = count - 1
     assert switches >= 4  # the switch points above all lie inside the simulated window
+
+
+@pytest.mark.parametrize("latency", [0.1, 0.3])
+def test_the_sample_clock_applies_the_action_predicted_for_now(latency):
+    """ClockBackbone's action i is for t_sample + 0.1·i. Under "sample" the applied action's
+    time is the last action boundary at or before t on every chunk, so the timeline never
+    steps back at a switch; under "activation" every switch steps it back by the latency."""
+    times = 0.005 + 0.01 * np.arange(200)  # never on a boundary; four switches by 2 s
+    for clock in ("sample", "activation"):
+        policy, sim, ctx = build(latency, 4, action_clock=clock)
+        lag = []
+        for t in times:
+            sim.AdvanceTo(t)
+            y = read(policy, ctx)
+            lag.append(math.floor(t / 0.1) * 0.1 - (y["left.pose_target"][0] + 0.1 * y["left.pose_target"][1]))
+        lag = np.array(lag)
+        if clock == "sample":
+            np.testing.assert_allclose(lag, 0.0, atol=1e-9)
+        else:  # after the first switch at P + L the applied time lags by L (to the boundary)
+            late = times > 0.4 + latency + 0.1
+            assert lag[late].max() == pytest.approx(math.ceil(latency / 0.1 - 1e-9) * 0.1, abs=1e-9)
+            assert lag[late].min() >= -1e-9
+
+
+class ShiftBackbone:
+    """Action i: both TCPs at x = t_sample + 0.01·i (t_sample: the observation's time), no
+    rotation, so consecutive chunks disagree by the time between their samples."""
+
+    obs_dim, action_dim, horizon, latent_dim = 2, ACTION_DIM, T, H
+    dtype = torch.float64
+
+    def sample_chunk(self, obs, generator, task=None):
+        a = torch.zeros(1, T, ACTION_DIM, dtype=obs.dtype)
+        for i in range(T):
+            pose = torch.tensor(pose_from_transform(RigidTransform([float(obs[0, 0]) + 0.01 * i, 0.0, 0.5])))
+            a[0, i, LEFT_POSE], a[0, i, RIGHT_POSE] = pose, pose
+        return a, torch.zeros(1, T, H, dtype=obs.dtype)
+
+
+def test_the_blend_cross_fades_the_pose_targets_from_the_previous_chunk():
+    """Chunk 1 is sampled at P = 0.4 and takes effect at P + L = 0.5; with blend_time τ = 0.2
+    the target at 0.5 + u·τ is the smoothstep(u) mix of chunk 0's (its own clock) and chunk
+    1's, so nothing steps at the switch; without a blend it steps by chunk 1's 0.4 m lead."""
+    P, L, tau = 0.4, 0.1, 0.2
+
+    def x_target(chunk_t, t, clock):  # a ShiftBackbone chunk sampled at chunk_t, linear path
+        t_0 = chunk_t if clock == "sample" or chunk_t == 0 else chunk_t + L
+        return chunk_t + 0.01 * min((t - t_0) / 0.1, T - 1)
+
+    for clock in ("activation", "sample"):
+        for blend in (0.0, tau):
+            builder = DiagramBuilder()
+            policy = builder.AddSystem(ChunkPolicy(ShiftBackbone(), 0.1, 4, L, 0,
+                                                   action_clock=clock, blend_time=blend))
+            builder.Connect(builder.AddSystem(Clock()).get_output_port(), policy.GetInputPort("observation"))
+            sim = Simulator(builder.Build())
+            sim.Initialize()
+            ctx = policy.GetMyContextFromRoot(sim.get_context())
+            for u in (0.0, 0.25, 0.5, 0.75, 1.0, 1.5):
+                t = P + L + 1e-6 + u * tau
+                sim.AdvanceTo(t)
+                v = min((t - P - L) / tau, 1.0)
+                w = 1.0 if blend == 0 else v * v * (3 - 2 * v)
+                want = (1 - w) * x_target(0.0, t, clock) + w * x_target(P, t, clock)
+                for port in ("pose_targets", "left.pose_target"):
+                    got = policy.GetOutputPort(port).Eval(ctx)
+                    assert got[0] == pytest.approx(want, abs=1e-6), (clock, blend, u, port)
+                if u == 0.0:  # the step at the switch: none with the blend
+                    jump = abs(want - x_target(0.0, t, clock))
+                    assert jump < 1e-4 if blend else jump > 0.3
 
 
 def test_hold_last_action_when_the_chunk_runs_out():
@@ -146,7 +219,8 @@ def test_pose_targets_run_through_the_chunks_waypoints(interpolation):
     Hold: every target is action k. Chunk 1 starts at P + L = 0.5 s, chunk 0's last action is
     never reached (k ≤ 4)."""
     builder = DiagramBuilder()
-    policy = builder.AddSystem(ChunkPolicy(TurningBackbone(), 0.1, 4, 0.1, interpolation=interpolation))
+    policy = builder.AddSystem(ChunkPolicy(TurningBackbone(), 0.1, 4, 0.1, interpolation=interpolation,
+                                           action_clock="activation"))
     source = builder.AddSystem(ConstantVectorSource([0.0]))
     builder.Connect(source.get_output_port(), policy.GetInputPort("observation"))
     diagram = builder.Build()
@@ -254,6 +328,8 @@ def test_wrong_size_observation_fix_value_raises():
     (8, dict(execute_steps=8, latency=0.8), r"latency must be in .* got 0.8"),
     (6, dict(action_period=0.0), "action_period must be finite and > 0, got 0.0"),
     (6, dict(action_period=float("nan")), "action_period must be finite and > 0, got nan"),
+    (6, dict(execute_steps=4, blend_time=0.4), r"blend_time \(controllers.policy.blend_time\) must be in \[0, chunk period = 0.4\) s, got 0.4"),
+    (6, dict(execute_steps=4, action_clock="wall"), r"action_clock must be one of \('activation', 'sample'\), got 'wall'"),
 ])
 def test_constructor_validation(horizon, kwargs, match):
     backbone = ClockBackbone()

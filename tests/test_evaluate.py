@@ -203,6 +203,27 @@ def test_a_rerun_runs_nothing_finished(every_suite):
                  out, progress=False)
 
 
+def test_every_episode_runs_the_default_chunk_executor_and_its_digest_names_it():
+    """Each spec carries the executor (EXECUTOR = ChunkPolicyConfig's defaults), the episode's
+    scenario gets it, and a record made under another executor has another digest."""
+    from unireflex_drake.controllers_config import ChunkPolicyConfig
+    from unireflex_drake.evaluate.suites import EXECUTOR
+
+    defaults = ChunkPolicyConfig()
+    assert EXECUTOR == {"action_clock": defaults.action_clock, "blend_time": defaults.blend_time}
+    (spec,) = suite_specs("success", SuitePlan(trials=1, kinds=("dp",), tasks=("plug_charger",)))[:1]
+    assert spec["executor"] == EXECUTOR
+    other = SuitePlan(trials=1, kinds=("dp",), tasks=("plug_charger",),
+                      executor={"action_clock": "activation", "blend_time": 0.0})
+    (old,) = suite_specs("success", other)[:1]
+    policy = load_scenario("plug_charger_demo", override=episode_override(
+        old["seed"], old["duration"], old["override"], executor=old["executor"])).controllers.policy
+    assert (policy.action_clock, policy.blend_time) == ("activation", 0.0)
+    assert spec_digest(old) != spec_digest(spec)
+    with pytest.raises(ValueError, match="executor must give exactly"):
+        SuitePlan(executor={"clock": "sample"})
+
+
 def test_a_spec_digest_names_checkpoints_by_content_not_path(tmp_path):
     """A results folder resumes on another clone (other paths, same files) and refuses its
     records once a checkpoint is retrained in place; a frozen episode ignores the reflex file."""

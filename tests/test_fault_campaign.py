@@ -36,9 +36,10 @@ def test_a_nan_wrench_trips_that_arms_safe_stop_at_once():
 
 
 def test_an_out_of_range_reflex_output_in_contact_trips_and_the_arm_settles():
-    """Wipe (Curve), seed 5001: the gate is open from 3.83 s; the fault acts at 4.2 s."""
-    record = campaign_episode(_spec("wipe_curve", "dp", 5001, 4.6,
-                                    {"reflex_out_of_range": {"start": 4.2, "duration": 0.1}}))
+    """Wipe (Curve), seed 5001: the gate is open from 5.04 s (after a first touch at 3.37–3.73
+    s); the fault acts at 5.3 s."""
+    record = campaign_episode(_spec("wipe_curve", "dp", 5001, 5.7,
+                                    {"reflex_out_of_range": {"start": 5.3, "duration": 0.1}}))
     assert record["status"] == "ok" and record["violations"] == []
     assert record["trips"]["right"]["limit"] == "reflex_output"
     (latency,) = record["trip_latency"]

@@ -66,5 +66,10 @@ def test_an_episode_override_keeps_the_users_and_sets_seed_duration_ablation():
     assert merged == {"seed": 2003, "duration": 12.0,
                       "controllers": {"vic": {"force_limit": 30}, "ablation": "no_force"}}
     assert yaml.safe_load(episode_override(5)) == {"seed": 5}  # the scenario's own duration
+    executor = {"action_clock": "activation", "blend_time": 0.0}
+    merged = yaml.safe_load(episode_override(7, None, "{controllers: {policy: {latency: 0.3, "
+                                                      "blend_time: 0.2}}}", executor=executor))
+    assert merged["controllers"] == {"policy": {"action_clock": "activation", "blend_time": 0.2,
+                                                "latency": 0.3}}  # the override's own wins
     with pytest.raises(ValueError, match="YAML mapping"):
         episode_override(1, 1.0, "[1, 2]")

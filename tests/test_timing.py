@@ -281,7 +281,8 @@ def test_a_feedthrough_path_has_no_delay():
 
 # --- one real UniReflex diagram, through the CLI ----------------------------------------------
 OVERRIDE = ("{controllers: {reflex: {hidden_dim: 32}, "
-            "policy: {action_period: 0.01, execute_steps: 2, latency: 0.01}}}")  # P 20, L 10 ms
+            "policy: {action_period: 0.01, execute_steps: 2, latency: 0.01, "
+            "blend_time: 0.005}}}")  # P 20 ms, L 10 ms, a 5 ms cross-fade
 
 
 def gate_latency_by_hand(params: ContactGateParams, step: float) -> float:

@@ -1,10 +1,11 @@
 """Rates, gains and limits of the four UniReflex blocks, as one scenario section."""
 
 
+import math
 from dataclasses import dataclass, field
 from typing import Optional
 
-from .systems.chunk_policy import INTERPOLATIONS
+from .systems.chunk_policy import ACTION_CLOCKS, INTERPOLATIONS
 from .systems.contact_gate import ContactGateParams
 from .systems.energy_tank import EnergyTankConfig
 from .systems.safety_limits import SafetyLimits
@@ -30,16 +31,31 @@ class ChunkPolicyConfig:
     # waypoints (slerp for the rotation), as the demonstrations' master moved; "hold" steps to
     # each action at its start (a zero-order hold).
     interpolation: str = "linear"
+    # Which time action j of a chunk is applied at (systems.chunk_policy.ChunkPolicy):
+    # "activation": j action periods after the chunk takes effect (each chunk starts L behind);
+    # "sample": j action periods after the observation it was sampled from, as in training (the
+    # L/action_period stale actions are skipped at activation).
+    action_clock: str = "sample"
+    # After a chunk takes effect, the pose targets cross-fade from the previous chunk's to the
+    # new one's over this time [s] (0: they switch at once; below the chunk period).
+    blend_time: float = 0.3
 
     def __post_init__(self):
         if self.interpolation not in INTERPOLATIONS:
             raise ValueError(f"controllers.policy.interpolation = {self.interpolation!r}; "
                              f"expected one of {INTERPOLATIONS}")
+        if self.action_clock not in ACTION_CLOCKS:
+            raise ValueError(f"controllers.policy.action_clock = {self.action_clock!r}; "
+                             f"expected one of {ACTION_CLOCKS}")
         if not self.action_period > 0 or self.latency < 0 or (
                 self.execute_steps is not None and self.execute_steps < 1):
             raise ValueError(
                 f"controllers.policy needs action_period > 0, execute_steps >= 1 (or unset), "
                 f"latency >= 0; got {self.action_period}, {self.execute_steps}, {self.latency}")
+        if not (math.isfinite(self.blend_time) and self.blend_time >= 0):
+            raise ValueError(f"controllers.policy.blend_time = {self.blend_time} s must be finite "
+                             "and >= 0 (and below the chunk period: checked when the diagram is "
+                             "built, where the backbone's execute_steps is known)")
 
     def resolved_execute_steps(self, backbone=None) -> int:
         """execute_steps, else the backbone's, else DEFAULT_EXECUTE_STEPS."""

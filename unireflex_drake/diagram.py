@@ -331,7 +331,9 @@ def MakeUniReflexDiagram(scenario: Scenario, backbone, reflex: ReflexGRU | None,
     policy_args = (backbone, controllers.policy.action_period, execute_steps,
                    controllers.policy.latency)
     policy_kwargs = dict(seed=scenario.seed, task=_task_of(scenario, backbone),
-                         interpolation=controllers.policy.interpolation)
+                         interpolation=controllers.policy.interpolation,
+                         action_clock=controllers.policy.action_clock,
+                         blend_time=controllers.policy.blend_time)
     reactive = isinstance(backbone, ReactiveDiffusionBackbone)  # decodes each waypoint with force
     if faults.policy_overrun.mode != "none":
         if reactive:

@@ -132,9 +132,11 @@ def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float
 
 
 def episode_override(seed: int, duration: float | None = None, override: str = "",
-                     ablation: str = "none") -> str:
+                     ablation: str = "none", executor: dict | None = None) -> str:
     """One evaluation episode's scenario override: `override` (YAML) with its seed, its duration
-    (unless None: the scenario's own) and (unless "none") ``controllers.ablation``."""
+    (unless None: the scenario's own), (unless "none") ``controllers.ablation`` and (unless
+    None) the chunk executor ``controllers.policy`` settings `executor`, under any that
+    `override` sets itself."""
     import yaml
 
     extra = yaml.safe_load(override) if override else {}
@@ -145,4 +147,7 @@ def episode_override(seed: int, duration: float | None = None, override: str = "
         extra["duration"] = float(duration)
     if ablation != "none":
         extra["controllers"] = {**(extra.get("controllers") or {}), "ablation": ablation}
+    if executor:
+        controllers = extra.get("controllers") or {}
+        extra["controllers"] = {**controllers, "policy": {**executor, **(controllers.get("policy") or {})}}
     return yaml.safe_dump(extra, default_flow_style=True).strip()

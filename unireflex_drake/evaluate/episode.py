@@ -3,7 +3,8 @@
 A *spec* is a JSON-able dict:
 
 - ``kind`` (dp, flow, wam), ``backbone`` and ``reflex`` (checkpoint paths; ``reflex`` unused by
-  the frozen diagram), ``task``, ``seed``, ``duration`` [s];
+  the frozen diagram), ``task``, ``seed``, ``duration`` [s]; optional ``executor``: the chunk
+  executor's ``controllers.policy`` settings (``suites.EXECUTOR``);
 - ``diagram``: "frozen" (the backbone alone under fixed impedance), "unireflex", or
   "ablation:NAME" (UniReflex under ``controllers.ablation`` NAME);
 - ``condition``: a name for ``override`` (a scenario YAML override for the episode: a
@@ -82,7 +83,7 @@ def _rollout(spec: dict) -> tuple[dict, dict | None]:
     diagram = spec["diagram"]
     ablation = diagram[len(ABLATION):] if diagram.startswith(ABLATION) else "none"
     scenario = load_scenario(f"{spec['task']}_demo", override=episode_override(
-        spec["seed"], spec["duration"], spec.get("override", ""), ablation))
+        spec["seed"], spec["duration"], spec.get("override", ""), ablation, spec.get("executor")))
     reflex = None
     if diagram != "frozen":
         period = scenario.controllers.reflex.period

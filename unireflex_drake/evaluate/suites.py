@@ -32,6 +32,11 @@ BACKBONES = ("dp", "flow", "wam")  # the frozen backbones the reflex is added to
 # monolithic force-aware policies, no reflex, fixed impedance: networks.registry.FORCE_AWARE
 # (spelled out here so that building the CLI needs no torch; a test checks they agree)
 BASELINES = ("forcevla", "tavla", "rdp")
+# The chunk executor every episode runs (controllers.policy.action_clock, blend_time: the
+# defaults of controllers_config.ChunkPolicyConfig, spelled out for the same reason; a test
+# checks they agree). It is part of each spec, so records made under another executor are
+# refused by a results folder, not mixed in.
+EXECUTOR = {"action_clock": "sample", "blend_time": 0.3}
 ALL_TASKS = ("plug_charger", "wipe_incline", "wipe_curve", "peel_note", "flip_chip_box")
 SUSTAINED_TASKS = ("wipe_incline", "wipe_curve", "peel_note", "flip_chip_box")
 # condition -> (its tasks, task -> its scenario override, what T_rec counts from)
@@ -79,6 +84,7 @@ class SuitePlan:
     rates: tuple[float, ...] = (25.0, 50.0, 100.0, 200.0, 500.0)
     latencies: tuple[float, ...] = (0.05, 0.1, 0.3)
     traced_seeds: int = 1  # force_tracking: episodes per cell whose trace is kept
+    executor: dict | None = None  # the chunk executor (EXECUTOR's keys); None: EXECUTOR
 
     def __post_init__(self):
         if self.trials < 1 or (self.ablation_trials or 1) < 1 or (self.rate_trials or 1) < 1:
@@ -91,6 +97,9 @@ class SuitePlan:
             unknown = sorted(set(values) - set(known))
             if unknown or not values:
                 raise ValueError(f"{name} must be a non-empty subset of {known}, got {list(values)}")
+        self.executor = {**EXECUTOR, **(self.executor or {})}
+        if set(self.executor) != set(EXECUTOR):
+            raise ValueError(f"executor must give exactly {sorted(EXECUTOR)}, got {self.executor}")
 
     def backbone(self, kind: str) -> str:
         from ..checkpoints import checkpoint_path
@@ -119,7 +128,7 @@ def as_override(mapping: dict) -> str:
 def episode_spec(plan: SuitePlan, kind: str, task: str, seed: int, diagram: str, **extra) -> dict:
     return {"kind": kind, "backbone": plan.backbone(kind), "reflex": plan.reflex(kind),
             "task": task, "seed": seed, "duration": plan.duration, "diagram": diagram,
-            "condition": "nominal", "override": "", **extra}
+            "condition": "nominal", "override": "", "executor": dict(plan.executor), **extra}
 
 
 def diagrams_of(kind: str) -> tuple[str, ...]:

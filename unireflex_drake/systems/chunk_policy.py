@@ -15,9 +15,15 @@ from unireflex_drake.kernels import rotations
 from unireflex_drake.pose import interpolate_pose, rotation_from_6d
 
 INTERPOLATIONS = ("linear", "hold")
+ACTION_CLOCKS = ("activation", "sample")
 
 _EPS = 1e-9  # guards floor() against round-off when t - t_active is a whole number of periods
-_T_ACTIVE, _CHUNK_COUNT, _SAMPLES = 0, 1, 2  # entries of the "meta" discrete state group
+# Entries of the "meta" discrete state group: the time action 0 of the active chunk is for (its
+# activation or its sampling time, by the action clock), chunks activated, chunks sampled, and
+# the sampling time of the pending chunk, and for the blend the previous chunk's t_0 and the time
+# the active chunk took effect.
+_T_ACTIVE, _CHUNK_COUNT, _SAMPLES, _T_PENDING, _T_PREVIOUS, _T_SWITCH = 0, 1, 2, 3, 4, 5
+_META = 6
 
 
 def _torch_dtype(backbone) -> torch.dtype:
@@ -66,10 +72,25 @@ class ChunkPolicy(LeafSystem):
     - L == 0: the sampling event writes straight into the active slot. (Drake's events at one time
       all read the pre-update state, so a separate promotion at k·P would only see the pending
       chunk one period later.)
-    - the applied action is index k = floor((t − t_active)/action_period + 1e-9): counted from
-      the activation, so no action is skipped for the latency. It is held at T_slow − 1 when the
-      chunk runs out, which only the first chunk can do (active for P + L) when
-      execute_steps + L/action_period > T_slow.
+    - the applied action is index k = floor((t − t_0)/action_period + 1e-9), t_0 set by
+      `action_clock`:
+      - "activation": t_0 = the activation time k·P + L. No action is skipped for the latency,
+        so each new chunk starts L behind the time its actions were trained for (action j is
+        the master pose j action periods after the observation): the pose target steps back by
+        the motion of L at every chunk boundary, and the policy runs P/(P − L) slower than
+        its demonstrations.
+      - "sample": t_0 = the sampling time k·P, so the action applied at t is the one the
+        backbone predicted for t; at activation the chunk starts L/action_period actions in
+        (the stale ones are skipped, as a real-time executor drops actions whose time is
+        past) and continues the previous chunk's timeline.
+      It is held at T_slow − 1 when the chunk runs out: the first chunk when execute_steps +
+      L/action_period > T_slow under "activation"; every chunk then under "sample".
+    - `blend_time` τ > 0: for τ after a chunk takes effect the pose targets cross-fade from the
+      previous chunk's (still on its own clock, its last action held if it runs out) to the new
+      one's, w = smoothstep((t − t_switch)/τ), position on the line and rotation by slerp, so
+      that two independently sampled chunks that disagree by centimetres do not step the
+      target at the switch (a two-chunk version of ACT's temporal ensembling). The gripper
+      targets switch at once. Needs valid 6-D rotations (checked at sampling).
     - ``interpolation="linear"`` (default): the pose targets run through the chunk's waypoints,
       from action k at t_active + k·action_period to action k + 1 one period later (position on
       the line, rotation by slerp), as the demonstrations' continuous master did; the gripper
@@ -84,7 +105,8 @@ class ChunkPolicy(LeafSystem):
 
     def __init__(self, backbone: ChunkBackbone, action_period: float = 0.1, execute_steps: int = 8,
                  latency: float = 0.1, seed: int = 0, task: int | None = None,
-                 interpolation: str = "linear"):
+                 interpolation: str = "linear", action_clock: str = "sample",
+                 blend_time: float = 0.0):
         super().__init__()
         if not isinstance(backbone, ChunkBackbone):
             raise TypeError(f"backbone {type(backbone).__name__} does not satisfy ChunkBackbone")
@@ -101,6 +123,11 @@ class ChunkPolicy(LeafSystem):
                              f"{chunk_period:g}), got {latency}")
         if interpolation not in INTERPOLATIONS:
             raise ValueError(f"interpolation must be one of {INTERPOLATIONS}, got {interpolation!r}")
+        if action_clock not in ACTION_CLOCKS:
+            raise ValueError(f"action_clock must be one of {ACTION_CLOCKS}, got {action_clock!r}")
+        if not (np.isfinite(blend_time) and 0 <= blend_time < chunk_period):
+            raise ValueError(f"blend_time (controllers.policy.blend_time) must be in [0, chunk "
+                             f"period = {chunk_period:g}) s, got {blend_time}")
         self.set_name("chunk_policy")
         if isinstance(backbone, torch.nn.Module):
             backbone.eval()
@@ -109,6 +136,8 @@ class ChunkPolicy(LeafSystem):
         self._dtype = _torch_dtype(backbone)
         self._action_period, self._latency, self._seed = float(action_period), float(latency), int(seed)
         self.interpolation = interpolation  # "linear" or "hold" (class docstring)
+        self.action_clock = action_clock  # "activation" or "sample" (class docstring)
+        self.blend_time = float(blend_time)  # [s] the cross-fade after a switch (class docstring)
         self._task = None if task is None else torch.tensor([int(task)])  # (1,) int64
         self.chunk_period = chunk_period
 
@@ -116,11 +145,12 @@ class ChunkPolicy(LeafSystem):
         self._pending = self.DeclareDiscreteState(T * A)
         self._z_active = self.DeclareDiscreteState(T * H)  # (T·H,) row-major z
         self._z_pending = self.DeclareDiscreteState(T * H)
-        self._meta = self.DeclareDiscreteState(3)  # [t_active, chunk_count, samples taken]
+        self._previous = self.DeclareDiscreteState(T * A)  # the chunk before the active one
+        self._meta = self.DeclareDiscreteState(_META)  # see _T_ACTIVE … _T_SWITCH
         self._obs_port = self.DeclareVectorInputPort("observation", self._obs_dim)
 
         tickets = {self.time_ticket(), self.discrete_state_ticket(self._active),
-                   self.discrete_state_ticket(self._meta)}
+                   self.discrete_state_ticket(self._previous), self.discrete_state_ticket(self._meta)}
         for name, sl in [("left.pose_target", LEFT_POSE), ("left.gripper_target", LEFT_GRIPPER),
                          ("right.pose_target", RIGHT_POSE), ("right.gripper_target", RIGHT_GRIPPER)]:
             if name.endswith("pose_target"):
@@ -157,11 +187,12 @@ class ChunkPolicy(LeafSystem):
     # ---- outputs ------------------------------------------------------------------------------
     # These run at every plant step (the pose targets depend on time): Python scalars, no numpy
     # scalars (~12 instead of ~16 µs per pose target right after a plant step).
-    def _index_and_fraction(self, context: Context) -> tuple[int, float]:
+    def _index_and_fraction(self, context: Context, which: int = _T_ACTIVE) -> tuple[int, float]:
         """(k, s): the action k applied now and the fraction s ∈ [0, 1) of its period gone
-        (s = 0 while the last action is held)."""
-        t_active = context.get_discrete_state(self._meta).GetAtIndex(_T_ACTIVE)
-        periods = (context.get_time() - t_active) / self._action_period
+        (s = 0 while the last action is held), of the active chunk (or with `which` =
+        _T_PREVIOUS, of the previous one on its own clock)."""
+        t_0 = context.get_discrete_state(self._meta).GetAtIndex(which)
+        periods = (context.get_time() - t_0) / self._action_period
         k = math.floor(periods + _EPS)
         if k >= self._T - 1:
             return self._T - 1, 0.0
@@ -176,20 +207,38 @@ class ChunkPolicy(LeafSystem):
         k = self._index(context)
         return context.get_discrete_state(self._active).value()[k * self._A:(k + 1) * self._A]
 
-    def _pose(self, context: Context, sl: slice, k_s: tuple[int, float] | None = None) -> np.ndarray:
+    def _blend_weight(self, context: Context) -> float:
+        """The new chunk's share of the pose targets: smoothstep((t − t_switch)/blend_time)
+        after a switch (1 without a blend, and for the first chunk)."""
+        if self.blend_time == 0.0:
+            return 1.0
+        meta = context.get_discrete_state(self._meta)
+        if meta.GetAtIndex(_CHUNK_COUNT) < 2:
+            return 1.0
+        u = (context.get_time() - meta.GetAtIndex(_T_SWITCH)) / self.blend_time
+        return 1.0 if u >= 1.0 else (0.0 if u <= 0.0 else u * u * (3.0 - 2.0 * u))
+
+    def _pose(self, context: Context, sl: slice) -> np.ndarray:
         """(9,) pose target of the arm whose action slice is `sl`: action k, or with linear
-        interpolation the way from action k to k + 1 (`k_s`: ``_index_and_fraction``, if known)."""
-        k, s = self._index_and_fraction(context) if k_s is None else k_s
-        chunk = context.get_discrete_state(self._active).value()
-        a = chunk[k * self._A + sl.start:k * self._A + sl.stop]
-        if s == 0.0 or self.interpolation == "hold":
-            return a
-        return interpolate_pose(a, chunk[(k + 1) * self._A + sl.start:(k + 1) * self._A + sl.stop], s)
+        interpolation the way from action k to k + 1; during a blend, the cross-fade from the
+        previous chunk's."""
+        targets = np.empty(2 * LEFT_POSE.stop)
+        self._write_pose_targets(context, targets)
+        at = 0 if sl == LEFT_POSE else 9
+        return targets[at:at + 9]
 
     def _calc_pose_targets(self, context: Context, output) -> None:
+        self._write_pose_targets(context, output.get_mutable_value())
+
+    def _write_pose_targets(self, context: Context, out: np.ndarray) -> None:
         k, s = self._index_and_fraction(context)
-        _pose_targets(context.get_discrete_state(self._active).get_value(), k, s, self._A,
-                      self.interpolation == "linear", output.get_mutable_value())
+        linear = self.interpolation == "linear"
+        _pose_targets(context.get_discrete_state(self._active).get_value(), k, s, self._A, linear, out)
+        w = self._blend_weight(context)
+        if w < 1.0:
+            k, s = self._index_and_fraction(context, _T_PREVIOUS)
+            _blend_from(context.get_discrete_state(self._previous).get_value(), k, s, self._A,
+                        linear, w, out)
 
     # ---- sampling -----------------------------------------------------------------------------
     def _observation(self, context: Context) -> torch.Tensor:
@@ -222,7 +271,7 @@ class ChunkPolicy(LeafSystem):
         for name, x in [("actions", actions), ("z", z)]:
             if not np.isfinite(x).all():
                 raise RuntimeError(f"backbone returned non-finite {name} for chunk {index} (t={t})")
-        if self.interpolation == "linear":
+        if self.interpolation == "linear" or self.blend_time > 0:
             self._check_rotations(actions.reshape(self._T, self._A), index, t)
         return actions, z
 
@@ -239,11 +288,19 @@ class ChunkPolicy(LeafSystem):
                         f"actions' rotations ('hold' passes them to the controller as they "
                         f"are)") from None
 
-    def _activate(self, context: Context, state: DiscreteValues, chunk: np.ndarray, z: np.ndarray):
+    def _activate(self, context: Context, state: DiscreteValues, chunk: np.ndarray, z: np.ndarray,
+                  sampled_at: float | None = None):
+        """Makes (chunk, z) the active chunk now; `sampled_at`: when it was sampled (None: now)."""
+        old = context.get_discrete_state()
+        state.set_value(self._previous, old.get_vector(self._active).value())
         state.set_value(self._active, chunk)
         state.set_value(self._z_active, z)
         meta = state.get_mutable_vector(self._meta)
-        meta.SetAtIndex(_T_ACTIVE, context.get_time())
+        now = context.get_time()
+        meta.SetAtIndex(_T_PREVIOUS, old.get_vector(self._meta).GetAtIndex(_T_ACTIVE))
+        meta.SetAtIndex(_T_SWITCH, now)
+        meta.SetAtIndex(_T_ACTIVE, now if self.action_clock == "activation" or sampled_at is None
+                        else sampled_at)
         meta.SetAtIndex(_CHUNK_COUNT, context.get_discrete_state(self._meta).value()[_CHUNK_COUNT] + 1)
 
     def _samples_taken(self, context: Context) -> int:
@@ -253,7 +310,9 @@ class ChunkPolicy(LeafSystem):
         chunk, z = self._sample(context, 0)
         state.set_value(self._active, chunk)
         state.set_value(self._z_active, z)
-        state.get_mutable_vector(self._meta).SetFromVector([context.get_time(), 1.0, 1.0])
+        now = context.get_time()
+        state.set_value(self._previous, chunk)
+        state.get_mutable_vector(self._meta).SetFromVector([now, 1.0, 1.0, now, now, now])
 
     def _on_sample_active(self, context: Context, state: DiscreteValues):
         index = self._samples_taken(context)
@@ -267,11 +326,13 @@ class ChunkPolicy(LeafSystem):
         state.set_value(self._pending, chunk)
         state.set_value(self._z_pending, z)
         state.get_mutable_vector(self._meta).SetAtIndex(_SAMPLES, index + 1)
+        state.get_mutable_vector(self._meta).SetAtIndex(_T_PENDING, context.get_time())
 
     def _on_promote(self, context: Context, state: DiscreteValues):
         xd = context.get_discrete_state()
         self._activate(context, state, xd.get_vector(self._pending).value(),
-                       xd.get_vector(self._z_pending).value())
+                       xd.get_vector(self._z_pending).value(),
+                       xd.get_vector(self._meta).GetAtIndex(_T_PENDING))
 
 
 @njit(cache=True)
@@ -286,3 +347,14 @@ def _pose_targets(chunk, k, s, A, linear, out):
         else:
             rotations.interpolate_pose(a, chunk[(k + 1) * A + start:(k + 1) * A + start + 9], s,
                                        out[at:at + 9])
+
+
+@njit(cache=True)
+def _blend_from(previous, k, s, A, linear, w, out):
+    """Replaces both arms' pose targets in `out` (18) by the fraction w of the way from the
+    previous chunk's (action k, fraction s: ``_pose_targets``) to them."""
+    old = np.empty(18)
+    _pose_targets(previous, k, s, A, linear, old)
+    new = out.copy()
+    for at in (0, 9):
+        rotations.interpolate_pose(old[at:at + 9], new[at:at + 9], w, out[at:at + 9])

@@ -23,7 +23,8 @@ class OverrunChunkPolicy(ChunkPolicy):
     period (so the late chunk lands before the next is sampled)."""
 
     def __init__(self, backbone, action_period: float, execute_steps: int, latency: float,
-                 seed: int, task, config: PolicyOverrunConfig, interpolation: str = "linear"):
+                 seed: int, task, config: PolicyOverrunConfig, interpolation: str = "linear",
+                 action_clock: str = "sample", blend_time: float = 0.0):
         if config.mode not in ("late", "missing"):
             raise ValueError(f"faults.policy_overrun.mode = {config.mode!r}; expected 'late' or "
                              "'missing' for an OverrunChunkPolicy")
@@ -36,7 +37,8 @@ class OverrunChunkPolicy(ChunkPolicy):
                              f"{latency + config.delay:g} s must stay below the chunk period "
                              f"{period:g} s")
         super().__init__(backbone, action_period, execute_steps, latency, seed=seed, task=task,
-                         interpolation=interpolation)
+                         interpolation=interpolation, action_clock=action_clock,
+                         blend_time=blend_time)
         self._overrun = config
         self._log = self.DeclareDiscreteState(np.array([-1.0, -1.0]))
         self.DeclareVectorOutputPort(

@@ -11,7 +11,7 @@ from pydrake.systems.framework import Context, DiscreteValues
 
 from unireflex_drake.networks.reactive_diffusion import WRENCH
 
-from .chunk_policy import _CHUNK_COUNT, _EPS, _SAMPLES, _T_ACTIVE, ChunkPolicy, _generator
+from .chunk_policy import _CHUNK_COUNT, _EPS, _SAMPLES, _T_ACTIVE, _T_PENDING, ChunkPolicy, _generator
 
 
 class ReactiveChunkPolicy(ChunkPolicy):
@@ -37,7 +37,8 @@ class ReactiveChunkPolicy(ChunkPolicy):
 
     def __init__(self, backbone, action_period: float = 0.1, execute_steps: int = 8,
                  latency: float = 0.1, seed: int = 0, task: int | None = None,
-                 interpolation: str = "linear"):
+                 interpolation: str = "linear", action_clock: str = "sample",
+                 blend_time: float = 0.0):
         if not (callable(getattr(backbone, "decode", None))
                 and callable(getattr(backbone, "sample_latent", None))):
             raise TypeError(f"backbone {type(backbone).__name__} has no fast decoder (a "
@@ -49,7 +50,8 @@ class ReactiveChunkPolicy(ChunkPolicy):
         self._latency_steps = int(round(steps))
         self._execute_steps = int(execute_steps)
         super().__init__(backbone, action_period, execute_steps, latency, seed=seed, task=task,
-                         interpolation=interpolation)
+                         interpolation=interpolation, action_clock=action_clock,
+                         blend_time=blend_time)
         T, H = self._T, self._H
         self._u = {slot: self.DeclareDiscreteState(T * H) for slot in ("active", "pending")}
         self._decoded = self.DeclareDiscreteState(1)  # the last waypoint decoded (active chunk)
@@ -70,9 +72,10 @@ class ReactiveChunkPolicy(ChunkPolicy):
         chunk, z = self._checked(actions, y, index, context.get_time())
         return chunk, z, u.to(torch.float64).numpy().reshape(-1)
 
-    def _activate_decoded(self, context: Context, state: DiscreteValues, chunk, z, u) -> None:
+    def _activate_decoded(self, context: Context, state: DiscreteValues, chunk, z, u,
+                          sampled_at: float | None = None) -> None:
         """ChunkPolicy's activation, plus the chunk's decoder inputs; waypoint 0 is decoded."""
-        self._activate(context, state, chunk, z)
+        self._activate(context, state, chunk, z, sampled_at)
         state.set_value(self._u["active"], u)
         state.set_value(self._decoded, [0.0])
 
@@ -93,12 +96,14 @@ class ReactiveChunkPolicy(ChunkPolicy):
                 state.set_value(self._pending, chunk)
                 state.set_value(self._z_pending, z)
                 state.set_value(self._u["pending"], u)
+                state.get_mutable_vector(self._meta).SetAtIndex(_T_PENDING, context.get_time())
             state.get_mutable_vector(self._meta).SetAtIndex(_SAMPLES, index + 1)
         elif n > E and n % E == m:  # k·P + L: the pending chunk takes effect
             xd = context.get_discrete_state()
             self._activate_decoded(context, state, xd.get_vector(self._pending).value(),
                                    xd.get_vector(self._z_pending).value(),
-                                   xd.get_vector(self._u["pending"]).value())
+                                   xd.get_vector(self._u["pending"]).value(),
+                                   xd.get_vector(self._meta).GetAtIndex(_T_PENDING))
         self._decode_ahead(context, state)
 
     # ---- the fast step ------------------------------------------------------------------------
