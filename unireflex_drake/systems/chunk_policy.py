@@ -12,7 +12,7 @@ from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 from unireflex_drake.networks.chunk_backbone import (
     ACTION_DIM, LEFT_GRIPPER, LEFT_POSE, RIGHT_GRIPPER, RIGHT_POSE, ChunkBackbone)
 from unireflex_drake.kernels import rotations
-from unireflex_drake.pose import interpolate_pose, rotation_from_6d
+from unireflex_drake.pose import rotation_from_6d
 
 INTERPOLATIONS = ("linear", "hold")
 ACTION_CLOCKS = ("activation", "sample")
