@@ -134,7 +134,8 @@ def test_a_dozen_episodes_survive_a_killed_worker_and_a_rerun_reruns_nothing(tmp
     assert [r["index"] for r in again["records"]] == list(range(12))
     same = lambda rs: [json.dumps(r, sort_keys=True) for r in rs]  # NaN != NaN as numbers
     assert same(again["records"][:11]) == same(records[:11])  # kept, not rerun
-    assert again["wall_s"] < first["wall_s"] / 3  # one episode ran, not twelve
+    assert first["ran"] == 12 and again["ran"] == 1  # the torn one ran again, not twelve
+    # (counted, not timed: a rerun's pool start-up alone is ~8 s of a 26 s first run here)
     assert "| **all** | 12 |" in summary(again["records"])
     with pytest.raises(ValueError, match="other settings"):
         run_campaign(tmp_path, 12, workers=2, seed=8, duration=1.5, progress=False)

@@ -286,7 +286,8 @@ def run_campaign(out: Path, episodes: int, workers: int, seed: int = 0, duration
     ``plan.json`` (its settings: another campaign in the same folder is refused) and
     ``episodes.jsonl`` (a record per finished episode, appended as it finishes; a rerun skips
     those). An episode whose worker died on every attempt (``jobs.run_jobs``) is recorded with
-    status "worker_crashed" (and run again by a rerun). Returns {"records" (all, by index), "crashed", "wall_s"}."""
+    status "worker_crashed" (and run again by a rerun). Returns {"records" (all, by index), "crashed",
+    "ran" (the episodes this call ran), "wall_s"}."""
     from tqdm import tqdm
 
     from .io import append_jsonl, atomic_write_json, read_jsonl
@@ -323,7 +324,7 @@ def run_campaign(out: Path, episodes: int, workers: int, seed: int = 0, duration
             append_jsonl(log, record)
             done[record["index"]] = record
             bar.update()
-    return {"records": [done[i] for i in sorted(done)], "crashed": len(crashed),
+    return {"records": [done[i] for i in sorted(done)], "crashed": len(crashed), "ran": len(todo),
             "wall_s": time.perf_counter() - start}
 
 
