@@ -149,5 +149,6 @@ def episode_override(seed: int, duration: float | None = None, override: str = "
         extra["controllers"] = {**(extra.get("controllers") or {}), "ablation": ablation}
     if executor:
         controllers = extra.get("controllers") or {}
-        extra["controllers"] = {**controllers, "policy": {**executor, **(controllers.get("policy") or {})}}
+        policy = {**executor, **(controllers.get("policy") or {})}  # the override's own win
+        extra["controllers"] = {**controllers, "policy": policy}
     return yaml.safe_dump(extra, default_flow_style=True).strip()

@@ -25,8 +25,12 @@ class ReactiveChunkPolicy(ChunkPolicy):
     - at every action boundary (t = n·action_period, and at initialization) the active chunk's
       decoder is brought up to waypoint k + 1, k the action applied from now: the waypoint the
       pose target now moves toward is decoded with the wrench now, the one at k is never
-      changed while the arm is heading to it. With latency L = action_period (the default),
-      waypoint j is decoded j action periods after its observation, as in training.
+      changed while the arm is heading to it. With latency L = action_period (the default)
+      and ``action_clock="activation"``, waypoint j is decoded j action periods after its
+      observation, as in training; under ``"sample"`` (ChunkPolicy's default) the chunk starts
+      one action in, so waypoint j is decoded one period earlier, with the wrench measured
+      (j − 1) periods after the observation (not remeasured: the RDP-style rows in the README
+      are from the "activation" executor).
 
     State (besides ChunkPolicy's): the decoder inputs u (T·H) of the active and the pending
     chunk, and the last waypoint decoded. z is the decoder's W_out input as decoded so far —
