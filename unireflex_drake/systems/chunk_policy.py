@@ -292,16 +292,17 @@ class ChunkPolicy(LeafSystem):
                   sampled_at: float | None = None):
         """Makes (chunk, z) the active chunk now; `sampled_at`: when it was sampled (None: now)."""
         old = context.get_discrete_state()
+        old_meta = old.get_vector(self._meta)
         state.set_value(self._previous, old.get_vector(self._active).value())
         state.set_value(self._active, chunk)
         state.set_value(self._z_active, z)
         meta = state.get_mutable_vector(self._meta)
         now = context.get_time()
-        meta.SetAtIndex(_T_PREVIOUS, old.get_vector(self._meta).GetAtIndex(_T_ACTIVE))
+        meta.SetAtIndex(_T_PREVIOUS, old_meta.GetAtIndex(_T_ACTIVE))
         meta.SetAtIndex(_T_SWITCH, now)
         meta.SetAtIndex(_T_ACTIVE, now if self.action_clock == "activation" or sampled_at is None
                         else sampled_at)
-        meta.SetAtIndex(_CHUNK_COUNT, context.get_discrete_state(self._meta).value()[_CHUNK_COUNT] + 1)
+        meta.SetAtIndex(_CHUNK_COUNT, old_meta.GetAtIndex(_CHUNK_COUNT) + 1)
 
     def _samples_taken(self, context: Context) -> int:
         return int(context.get_discrete_state(self._meta).value()[_SAMPLES])
