@@ -3,6 +3,8 @@ every job comes back exactly once, on the local pool and on Ray."""
 
 import os
 import signal
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -55,6 +57,28 @@ def test_a_job_that_always_kills_its_worker_is_reported_and_the_rest_finish(tmp_
 
 def _dispatch(key, args):
     return always_die() if key == "doomed" else square_or_die_once(*args)
+
+
+def square_then_die_idle(x: int, die: bool) -> int:
+    """x²; when `die`, its process kills itself 0.2 s after returning it (a worker dying idle,
+    between jobs)."""
+    if die:
+        threading.Timer(0.2, os.kill, (os.getpid(), signal.SIGKILL)).start()
+    return x * x
+
+
+def test_a_worker_that_dies_between_jobs_breaks_no_run():
+    """The pool breaks while the consumer holds an outcome: the next submit raises
+    BrokenProcessPool (not a future), and the run must go on (a clean clone's CI once ended on
+    it)."""
+    outcomes = []
+    for outcome in run_jobs(square_then_die_idle, [(x, (x, x == 0)) for x in range(3)],
+                            workers=1):
+        outcomes.append(outcome)
+        time.sleep(1.0)  # the worker that ran job 0 dies meanwhile
+    assert [o.key for o in outcomes] == [0, 1, 2]
+    assert all(o.ok for o in outcomes) and [o.value for o in outcomes] == [0, 1, 4]
+    assert [o.attempts for o in outcomes] == [1, 1, 1]  # nothing was in flight: nothing rerun
 
 
 def broken_initializer() -> None:

@@ -6,8 +6,8 @@ and yields a ``JobOutcome`` per job as each finishes, in completion order. A wor
 the middle of a job (``kill -9``, the OOM killer, a segfault in native code) costs only the
 jobs in flight: the pool is replaced and those jobs run again, one at a time (which of them
 killed the worker is not known; run alone, a death is its own), each up to `retries` more
-deaths; a job that kills its worker every time comes back as an outcome with ``crashed`` set,
-and the run goes on. An exception raised by `function` is an outcome with ``error`` set (not
+deaths; a worker that dies between jobs costs none. A job that kills its worker every time
+comes back as an outcome with ``crashed`` set, and the run goes on. An exception raised by `function` is an outcome with ``error`` set (not
 retried: it would raise again). At most `workers` jobs are submitted at a time, so every job
 in flight is running (none is blamed while still queued). Workers that cannot start at all (a
 failing initializer, an import error: pools dying before finishing any job, `retries` + 2 in a
@@ -122,16 +122,20 @@ def _local_jobs(function, jobs, workers, retries, initializer) -> Iterator[JobOu
                 pool = concurrent.futures.ProcessPoolExecutor(
                     max_workers=workers, mp_context=context, initializer=initializer)
                 completed_here = False
-            if suspects:
-                if not running:
-                    key, args = suspects.pop(0)
-                    attempts[key] += 1
-                    running[pool.submit(function, *args)] = (key, args)
-            else:
-                while queue and len(running) < workers:
-                    key, args = queue.pop(0)
-                    attempts[key] += 1
-                    running[pool.submit(function, *args)] = (key, args)
+            try:
+                if suspects:
+                    if not running:
+                        _submit(pool, function, suspects, running, attempts)
+                else:
+                    while queue and len(running) < workers:
+                        _submit(pool, function, queue, running, attempts)
+            except BrokenProcessPool:  # a worker died since the last wait; the job stays queued
+                if not running:  # it died idle: no job is to blame
+                    barren = 0 if completed_here else barren + 1
+                    _terminate(pool)
+                    pool = None
+                    continue
+                # what is in flight fails with the pool: the wait below hands it over
             alone = len(running) == 1
             done, _ = concurrent.futures.wait(running, return_when=concurrent.futures.FIRST_COMPLETED)
             broken = []
@@ -171,6 +175,16 @@ def _local_jobs(function, jobs, workers, retries, initializer) -> Iterator[JobOu
                 pool.shutdown(wait=True)
             else:
                 _terminate(pool)
+
+
+def _submit(pool, function, waiting: list, running: dict, attempts: dict) -> None:
+    """Moves the first job of `waiting` into `running` on `pool`; on BrokenProcessPool (raised
+    by ``submit`` once a worker has died) the job stays first in `waiting`, its attempt not
+    counted."""
+    key, args = waiting[0]
+    running[pool.submit(function, *args)] = (key, args)
+    waiting.pop(0)
+    attempts[key] += 1
 
 
 def _ray_jobs(function, jobs, workers, address, retries, initializer) -> Iterator[JobOutcome]:
