@@ -1,6 +1,7 @@
 """Success of the teleoperation demonstrator: Phase I and Phase II over many seeds per task.
 
     python benchmarks/demonstrator_success.py [--tasks T ...] [--seeds 100] [--workers 2]
+        [--override "{flip_chip_box: {pivot_angle_deg: 95.0}}"]
 
 Seeds start at 1000 (held out from the demonstration seeds 0…); a demonstration that raises
 (e.g. an unreachable layout) counts as a failure and is listed with its error. Runs on
@@ -19,8 +20,9 @@ from unireflex_drake.jobs import run_jobs, worker_init
 from unireflex_drake.tasks import TASKS
 
 
-def _one(task_seed):
+def _one(task_seed, override=None):
     import torch
+    import yaml
 
     torch.set_num_threads(1)
     from unireflex_drake.scenario import load_scenario
@@ -28,7 +30,8 @@ def _one(task_seed):
 
     task, seed = task_seed
     try:
-        demo = run_demonstration(load_scenario(f"{task}_demo", override=f"{{seed: {seed}}}"),
+        settings = {**(yaml.safe_load(override or "") or {}), "seed": seed}
+        demo = run_demonstration(load_scenario(f"{task}_demo", override=yaml.safe_dump(settings)),
                                  progress=False)
     except RuntimeError as error:  # e.g. an unreachable layout: a failed demonstration
         return task, seed, {"phase_I": 0.0, "phase_II": 0.0, "error": str(error)}
@@ -41,8 +44,12 @@ def main():
     parser.add_argument("--seeds", type=int, default=100)
     parser.add_argument("--seed0", type=int, default=1000, help="first seed (held out from 0..)")
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    parser.add_argument("--override", default=None,
+                        help='YAML override of every demonstration\'s scenario, e.g. '
+                             '"{flip_chip_box: {pivot_angle_deg: 95.0}}"')
     args = parser.parse_args()
-    jobs = [((t, args.seed0 + i), ((t, args.seed0 + i),)) for t in args.tasks for i in range(args.seeds)]
+    jobs = [((t, args.seed0 + i), ((t, args.seed0 + i), args.override)) for t in args.tasks
+            for i in range(args.seeds)]
     results = {t: [] for t in args.tasks}
     failures, lost = [], []
     with tqdm(total=len(jobs), desc="demos") as bar:

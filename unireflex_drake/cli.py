@@ -268,9 +268,11 @@ def main(argv=None) -> int:
                             "forcevla, tavla: the force-aware baselines (networks/force_aware.py)")
     train.add_argument("--data", required=True, help="the demonstration store (every task in it)")
     train.add_argument("--out", required=True, help="the checkpoint to write (.safetensors)")
-    train.add_argument("--steps", type=int, default=20000, help="optimiser steps (default 20000)")
+    train.add_argument("--steps", type=int, default=20000,
+                       help="optimiser steps (default %(default)s)")
     train.add_argument("--seed", type=int, default=0, help="initialisation, batches and noise")
-    train.add_argument("--batch-size", type=int, default=128, help="windows per step (default 128)")
+    train.add_argument("--batch-size", type=int, default=128,
+                       help="windows per step (default %(default)s)")
     train.add_argument("--half", action="store_true", help="store the parameters in float16")
     train.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     train.add_argument("--overwrite", action="store_true",
@@ -281,9 +283,10 @@ def main(argv=None) -> int:
     reflex.add_argument("--backbone", required=True, help="the frozen backbone's checkpoint")
     reflex.add_argument("--data", required=True, help="the demonstration store (every task in it)")
     reflex.add_argument("--out", required=True, help="the reflex checkpoint to write (.safetensors)")
-    reflex.add_argument("--epochs", type=int, default=30, help="epochs (default 30)")
+    reflex.add_argument("--epochs", type=int, default=30, help="epochs (default %(default)s)")
     reflex.add_argument("--seed", type=int, default=0, help="split, initialisation, batches, z noise")
-    reflex.add_argument("--batch-size", type=int, default=64, help="windows per step (default 64)")
+    reflex.add_argument("--batch-size", type=int, default=64,
+                        help="windows per step (default %(default)s)")
     reflex.add_argument("--tasks", nargs="+", default=None, help="only these tasks (default all)")
     reflex.add_argument("--override", default=None,
                         help="scenario YAML override of the controllers it will run with (rates, "
@@ -325,10 +328,10 @@ def main(argv=None) -> int:
                     help="success (Table 1), ablations (Table 2), recovery (Table 3), rates (Q4), "
                          "force_tracking (the figure), generalisation (layouts beyond the "
                          "demonstrations' ranges), or all")
-    ev.add_argument("--trials", type=int, default=50, help="seeds per cell (default 50)")
+    ev.add_argument("--trials", type=int, default=50, help="seeds per cell (default %(default)s)")
     ev.add_argument("--ablation-trials", type=int, default=None, help="seeds per ablation cell")
     ev.add_argument("--rate-trials", type=int, default=None, help="seeds per rate-sweep point")
-    ev.add_argument("--seed0", type=int, default=2000, help="the first seed (default 2000)")
+    ev.add_argument("--seed0", type=int, default=2000, help="the first seed (default %(default)s)")
     ev.add_argument("--duration", type=float, default=12.0, help="episode length [s]")
     ev.add_argument("--kinds", nargs="+", default=list(BACKBONES + BASELINES),
                     choices=BACKBONES + BASELINES,
