@@ -192,12 +192,23 @@ def test_every_suite_writes_a_well_formed_report(every_suite):
     assert trace["target"] == load_scenario("wipe_incline_demo").wipe_incline.target_force
 
 
-def test_a_rerun_runs_nothing_finished(every_suite):
+def test_a_rerun_runs_nothing_finished(every_suite, tmp_path):
     out, first, again = every_suite
     assert again["ran"] == 0
     timeless = lambda rs: [json.dumps({k: v for k, v in r.items() if k != "result"}, sort_keys=True)
                            for r in rs]
     assert timeless(again["records"]) == timeless(first["records"])
+    # Table 2 alone at fewer seeds than the plan's trials: nothing to run, and the report's
+    # header names the suite's own seeds
+    shutil.copy(out / "episodes.jsonl", tmp_path / "episodes.jsonl")
+    table2 = evaluate(["ablations"], SuitePlan(trials=5, ablation_trials=1, kinds=("dp",),
+                                               tasks=("wipe_curve",), duration=3.0),
+                      tmp_path, progress=False)
+    assert table2["ran"] == 0 and len(table2["records"]) == 10  # frozen, UniReflex, 8 ablations
+    assert "seeds 2000–2000, held out" in (tmp_path / "report.md").read_text()
+    with pytest.raises(ValueError, match="no episode for tasks"):
+        evaluate(["ablations"], SuitePlan(trials=1, kinds=("dp",), tasks=("plug_charger",)),
+                 tmp_path, progress=False)
     with pytest.raises(ValueError, match="other settings"):  # the same episodes, another duration
         evaluate(["success"], SuitePlan(trials=1, kinds=("dp",), tasks=("wipe_curve",), duration=2.0),
                  out, progress=False)

@@ -33,14 +33,19 @@ def evaluate(suites: Sequence[str], plan: SuitePlan, out: str | Path, workers: i
     from .runner import run_specs
 
     specs = plan_specs(suites, plan)
+    if not specs:
+        raise ValueError(f"suites {list(suites)} have no episode for tasks {list(plan.tasks)} "
+                         f"and kinds {list(plan.kinds)} (e.g. ablations run DP on the "
+                         f"sustained-contact tasks only)")
     check_heldout(sorted({(s["task"], s["seed"]) for s in specs}),
                   sorted({p for s in specs for p in networks(s)}), store=data)
     start = time.perf_counter()
     run = run_specs(specs, out, workers=workers, ray_address=ray_address, progress=progress)
+    seeds = [s["seed"] for s in specs]  # the suites' own (ablations, rates: fewer trials)
     header = (f"# UniReflex evaluation: {', '.join(suites)}\n\n"
               f"Command: `{command}`  \n{len(run['records'])} episodes ({run['ran']} run by this "
               f"invocation in {(time.perf_counter() - start) / 60:.1f} min); seeds "
-              f"{plan.seed0}–{plan.seed0 + plan.trials - 1}, held out from every checkpoint's "
+              f"{min(seeds)}–{max(seeds)}, held out from every checkpoint's "
               f"training seeds; {plan.duration:g} s episodes.\n")
     if run["lost"]:
         header += f"\n**{len(run['lost'])} episode(s) lost to dead workers** (rerun to retry).\n"
