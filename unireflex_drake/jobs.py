@@ -7,11 +7,12 @@ the middle of a job (``kill -9``, the OOM killer, a segfault in native code) cos
 jobs in flight: the pool is replaced and those jobs run again, one at a time (which of them
 killed the worker is not known; run alone, a death is its own), each up to `retries` more
 deaths; a worker that dies between jobs costs none. A job that kills its worker every time
-comes back as an outcome with ``crashed`` set, and the run goes on. An exception raised by `function` is an outcome with ``error`` set (not
-retried: it would raise again). At most `workers` jobs are submitted at a time, so every job
-in flight is running (none is blamed while still queued). Workers that cannot start at all (a
-failing initializer, an import error: pools dying before finishing any job, `retries` + 2 in a
-row) raise RuntimeError rather than report every remaining job as crashed.
+comes back as an outcome with ``crashed`` set, and the run goes on. An exception raised by
+`function` is an outcome with ``error`` set (not retried: it would raise again). At most
+`workers` jobs are submitted at a time, so every job in flight is running (none is blamed while
+still queued). Workers that cannot start at all (a failing initializer, an import error: pools
+dying before finishing any job, `retries` + 2 in a row) raise RuntimeError rather than report
+every remaining job as crashed.
 
 On Ray the same holds through Ray's own task retries (``max_retries``): a killed Ray worker's
 task is resubmitted by Ray, and one that exhausts them comes back as ``crashed``.
