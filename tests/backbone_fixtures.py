@@ -9,6 +9,7 @@ import torch
 
 from unireflex_drake.dataset.loader import Episode
 from unireflex_drake.networks import OBS_DIM, make_backbone
+from unireflex_drake.training.dagger import DAGGER_FIELDS
 
 KINDS = ("dp", "flow", "wam")
 K_STEPS = {"dp": 20, "flow": 10, "wam": 8}  # the paper's / the backbones' sampling steps
@@ -79,9 +80,7 @@ def synthetic_episodes(tasks=(("wipe_incline", 5), ("plug_charger", 3)), per_tas
     return {name: [synthetic_episode(name, i, k) for i in range(per_task)] for name, k in tasks}
 
 
-STAGE2_STORE_FIELDS = {"time": (), "phase": (), "keypoints": None, "x_slave": (2, 9), "x_master": (2, 9),
-                       "gripper": (2,), "wrench": (2, 6), "delta_x": (2, 3), "F_intent": (2, 3),
-                       "K_label": (2, 3, 3)}
+STAGE2_STORE_FIELDS = DAGGER_FIELDS  # what Stage II reads: a DAgger store holds exactly these
 NO_HELD_MASS = {"wipe_incline": {"left": 0.0, "right": 0.0}, "plug_charger": {"left": 0.0, "right": 0.0}}
 
 

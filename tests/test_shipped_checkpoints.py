@@ -5,6 +5,7 @@ each reflex loads for its own backbone only, with its deployment contract, comma
 rest, and runs in the diagram (in the loop, into contact: test_reflex_in_the_loop.py)."""
 
 import numpy as np
+from pydrake.common import RandomGenerator
 import pytest
 import torch
 
@@ -47,6 +48,9 @@ def first_observations():
     for task in TASKS:
         station = MakeBimanualStation(load_scenario(f"{task}_demo", override="{seed: 7}"))
         context = station.CreateDefaultContext()
+        # the keypoint noise of seed 7 (a default context's would depend on how many random
+        # sources this process built before: the tests' order)
+        station.SetRandomContext(context, RandomGenerator(7))
         holds = any(g.arm == "left" and g.active_at_start for g in station.layout.grasps)
         logged = {name: np.stack([station.GetOutputPort(f"{arm}.{name}").Eval(context)
                                   for arm in ("left", "right")])[None] for name in ("wrench", "state")}

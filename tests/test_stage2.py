@@ -309,3 +309,23 @@ def test_cli_train_reflex(episodes, checkpoints, tmp_path, capsys):
     assert (narrow[3:9] < 0.39).any()  # the default floor left some below
     assert main(["train-reflex", "--backbone", str(tmp_path / "none.safetensors"), "--data", str(store),
                  "--out", str(tmp_path / "x.safetensors"), "--quiet"]) == 2
+
+
+def test_stage2_continues_a_reflex_checkpoint_with_its_normaliser(trained, windows, tmp_path):
+    """A DAgger round (``Stage2Config.init``): the learner's weights move on, its normaliser and
+    contract stay; a reflex trained for another gate is refused, naming the contract."""
+    import dataclasses
+
+    config, result, backbone, _ = trained
+    more = dataclasses.replace(config, init=str(result.out), out=str(tmp_path / "round2.safetensors"),
+                               epochs=1, lr=1e-3)
+    train_stage2(more, windows=windows, progress=False, backbone=backbone)
+    (meta0, before), (meta1, after) = read_reflex(result.out), read_reflex(more.out)
+    for name in ("feedback_mean", "feedback_std", "out_mean", "out_std"):
+        torch.testing.assert_close(after[name], before[name])
+    assert any(not torch.equal(after[k], before[k]) for k in before if "weight" in k)
+    assert meta1["contract"] == meta0["contract"]
+    other_gate = dataclasses.replace(more, override="{controllers: {reflex: {hidden_dim: 16}, "
+                                                    "gate: {force_on: 4.0}}}")
+    with pytest.raises(ValueError, match="contract"):
+        train_stage2(other_gate, windows=windows, progress=False, backbone=backbone, overwrite=True)

@@ -26,7 +26,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .jobs import run_jobs, single_thread, worker_init
+from .jobs import consume, run_jobs, single_thread, worker_init
 
 DEFAULT_EPISODES = 200  # the paper's demonstrations per task
 
@@ -196,25 +196,19 @@ def collect(task: str, out: str | Path, episodes: int = DEFAULT_EPISODES,
                         initializer=worker_init)
     bar = tqdm(total=episodes, initial=len(kept), unit="episode", disable=not progress,
                desc=f"collect {task}", file=sys.stderr)
-    failed = []
-    try:
-        for outcome in outcomes:  # 3. write, in the parent only
-            if not outcome.ok:
-                failed.append(f"{episode_id(outcome.key)}: {outcome.error or outcome.crashed}")
-                continue
-            result = outcome.value
-            eid = episode_id(result.index)
-            store.write_episode(task, eid, result.arrays, result.attrs, overwrite=overwrite)
-            report.written.append(eid)
-            report.results.append({
-                "id": eid, "seed": result.attrs["seed"], "sim_s": result.sim_s,
-                "wall_s": result.wall_s, "worker_max_rss_mib": result.worker_max_rss_mib,
-                "worker_pid": result.worker_pid, "attempts": outcome.attempts})
-            bar.set_postfix_str(f"wrote {eid}", refresh=False)
-            bar.update(1)
-    finally:
-        bar.close()
-        outcomes.close()
+
+    def write(outcome):  # 3. write, in the parent only
+        result = outcome.value
+        eid = episode_id(result.index)
+        store.write_episode(task, eid, result.arrays, result.attrs, overwrite=overwrite)
+        report.written.append(eid)
+        report.results.append({
+            "id": eid, "seed": result.attrs["seed"], "sim_s": result.sim_s,
+            "wall_s": result.wall_s, "worker_max_rss_mib": result.worker_max_rss_mib,
+            "worker_pid": result.worker_pid, "attempts": outcome.attempts})
+        bar.set_postfix_str(f"wrote {eid}", refresh=False)
+
+    failed = consume(outcomes, write, bar, episode_id)
     if failed:
         raise RuntimeError(f"{len(failed)} episode(s) failed ({len(report.written)} written, "
                            f"kept; a rerun makes only the missing ones): " + "; ".join(failed[:5]))

@@ -221,9 +221,7 @@ def _add_reflex(builder, scenario: Scenario, station, policy, reflex: ReflexGRU,
         script = TASKS[scenario.task].teleop_script(station.layout, cfg, scenario.teleop)
         manual = {arm: (-cfg.target_force * np.asarray(script.contact_axis, float)
                         if arm == script.contact_arm else np.zeros(3)) for arm in ARMS}
-    # Φ_K that gives k_base: k_min + (k_max − k_min)·Φ = k_base (the ablations without modulation).
-    span = vic_params.k_max - vic_params.k_min
-    phi_base = [(k - vic_params.k_min) / span if span > 0 else 0.0 for k in vic_params.k_base]
+    phi_base = vic_params.base_phi()  # the ablations without stiffness modulation
     position = np.vstack([np.eye(3), np.zeros((6, 3))])  # a 3-vector into a pose's position
     for arm in ARMS:
         vic = vics[arm]

@@ -71,6 +71,25 @@ class JobOutcome:
         return self.error is None and self.crashed is None
 
 
+def consume(outcomes: Iterator[JobOutcome], write: Callable[[JobOutcome], None], bar,
+            name: Callable[[Hashable], str] = str) -> list[str]:
+    """Hands each job that succeeded to `write` as it arrives (in this process: one writer) and
+    ticks the progress `bar`; closes `bar` and `outcomes` (ending the workers) when done or
+    interrupted; returns ``"name(key): why"`` for each job that failed."""
+    failed = []
+    try:
+        for outcome in outcomes:
+            if not outcome.ok:
+                failed.append(f"{name(outcome.key)}: {outcome.error or outcome.crashed}")
+                continue
+            write(outcome)
+            bar.update(1)
+    finally:
+        bar.close()
+        outcomes.close()
+    return failed
+
+
 def _terminate(pool: concurrent.futures.ProcessPoolExecutor) -> None:
     """Ends the pool's workers now (a worker also runs the call queued behind its current one)."""
     if hasattr(pool, "terminate_workers"):  # Python >= 3.14

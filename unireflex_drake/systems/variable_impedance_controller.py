@@ -47,6 +47,11 @@ class VicParams:
     # Add the Coriolis/centrifugal term C(q, v)·v to the gravity compensation.
     coriolis_compensation: bool = True
 
+    def base_phi(self) -> list[float]:
+        """The Φ_K that gives k_base: k_min + (k_max − k_min)·Φ = k_base (zeros if k_max = k_min)."""
+        span = self.k_max - self.k_min
+        return [(k - self.k_min) / span if span > 0 else 0.0 for k in self.k_base]
+
     def __post_init__(self):
         pairs = {"k_min/k_max": (self.k_min, self.k_max),
                  "nullspace gains": (self.nullspace_stiffness, self.nullspace_damping)}

@@ -8,7 +8,8 @@ The recipe (``train_stage2``):
    split by episode into train / validation / test;
 3. latents: the backbone's hooked z for every window, sampled once and cached on disk
    (latent_cache.py) — epochs never run the backbone;
-4. model: a ReflexGRU sized from the backbone and the rates, its normaliser from the train split;
+4. model: a ReflexGRU sized from the backbone and the rates, its normaliser from the train split
+   (or, with ``init``, a reflex checkpoint continued: a DAgger round's learner);
 5. optimise: AdamW over the reflex's parameters only; each window is one teacher-forced
    sequence from its chunk start with the hidden state carried step to step
    (``ReflexGRU.forward_sequence``: h₀ from z and the pose, then one GRU step per fast sample —
@@ -62,6 +63,16 @@ class Stage2Config:
 
     backbone: str = ""  # the frozen backbone's checkpoint (.safetensors)
     data: str = ""  # the dataset store
+    # A DAgger store (training/dagger.py: closed-loop rollouts labelled by the contact expert),
+    # trained on beside `data` (every rollout in the train split), or "" for none.
+    dagger: str = ""
+    # How many times each DAgger window is trained on per epoch: the loop's states are few
+    # beside the demonstrations' (20 rollouts of a task against up to 200 demonstrations).
+    dagger_repeat: int = 2
+    # A reflex checkpoint to continue from (a DAgger round: the learner trained on, its
+    # normaliser and contract kept; it must fit `backbone` and the scenario), or "" for a fresh
+    # reflex.
+    init: str = ""
     out: str = ""  # the reflex checkpoint to write (.safetensors)
     cache_dir: str = ""  # where the latents are cached (default: beside `out`)
     override: str = ""  # scenario override for the controllers the reflex will run with
@@ -87,7 +98,7 @@ class Stage2Config:
     min_pose_std: tuple = (MIN_POSITION_STD, MIN_ROTATION_STD)
 
     def validate(self) -> None:
-        for name in ("epochs", "batch_size", "latent_batch_size"):
+        for name in ("epochs", "batch_size", "latent_batch_size", "dagger_repeat"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"Stage2Config.{name} must be >= 1, got {getattr(self, name)}")
         if not (self.lr > 0 and self.grad_clip > 0 and self.window_margin >= 0):
@@ -149,13 +160,22 @@ def freeze(backbone: torch.nn.Module) -> torch.nn.Module:
 def windows_for(config: Stage2Config, backbone: torch.nn.Module) -> ReflexWindows:
     """The reflex windows of ``config.data`` for `backbone` at the scenario's rates and gate."""
     c = config.controllers()
-    return ReflexWindows.from_store(
-        config.data, c.gate, tasks=config.tasks or None, horizon=backbone.horizon,
-        action_period=c.policy.action_period,
-        execute_steps=c.policy.resolved_execute_steps(backbone), reflex_period=c.reflex.period,
-        latency=c.policy.latency, seed=config.seed, val_fraction=config.val_fraction,
-        test_fraction=config.test_fraction, margin=config.window_margin,
-        task_names=backbone.task_names)
+    common = dict(horizon=backbone.horizon, action_period=c.policy.action_period,
+                  execute_steps=c.policy.resolved_execute_steps(backbone),
+                  reflex_period=c.reflex.period, latency=c.policy.latency, seed=config.seed,
+                  margin=config.window_margin, task_names=backbone.task_names)
+    demos = ReflexWindows.from_store(config.data, c.gate, tasks=config.tasks or None,
+                                     val_fraction=config.val_fraction,
+                                     test_fraction=config.test_fraction, **common)
+    if not config.dagger:
+        return demos
+    from unireflex_drake.dataset import EpisodeStore
+
+    tasks = [t for t in EpisodeStore(config.dagger, mode="r").tasks()
+             if not config.tasks or t in config.tasks]
+    rollouts = ReflexWindows.from_store(config.dagger, c.gate, tasks=tasks, val_fraction=0.0,
+                                        test_fraction=0.0, **common)
+    return ReflexWindows.concatenate([demos] + [rollouts] * config.dagger_repeat)
 
 
 def make_reflex(backbone: torch.nn.Module, windows: ReflexWindows, config: Stage2Config) -> ReflexGRU:
@@ -163,6 +183,18 @@ def make_reflex(backbone: torch.nn.Module, windows: ReflexWindows, config: Stage
     contract the scenario's."""
     from unireflex_drake.diagram import reflex_contract
 
+    if config.init:
+        from unireflex_drake.networks.reflex_checkpoint import load_reflex
+
+        reflex = load_reflex(config.init, backbone, fast_steps_per_action=config.fast_steps_per_action)
+        contract = reflex_contract(config.scenario(), backbone)
+        if reflex.contract != contract:
+            raise ValueError(f"{config.init} was trained for the contract {reflex.contract}, not "
+                             f"the scenario's {contract}")
+        if reflex.max_fast_steps < windows.steps:
+            raise ValueError(f"{config.init} runs {reflex.max_fast_steps} fast steps per chunk, "
+                             f"the windows {windows.steps}")
+        return reflex.train()
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(config.seed)
         reflex = ReflexGRU(latent_dim=backbone.latent_dim, horizon=backbone.horizon,

@@ -145,6 +145,11 @@ def _force_scales(arrays: Mapping[str, np.ndarray], floor: float = 0.1) -> np.nd
     return scale
 
 
+# The per-window arrays of ReflexWindows (what ``concatenate`` joins).
+ARRAY_FIELDS = ("obs", "task", "pose0", "feedback", "target", "gate", "phase", "mask", "split",
+                "episode", "start", "time", "force_scale")
+
+
 @dataclass
 class ReflexWindows:
     """Dense Stage II windows of several tasks (module docstring for the fields)."""
@@ -244,6 +249,30 @@ class ReflexWindows:
             h.update(array_digest(arrays[k]).encode())
         return cls(**arrays, stride=stride, chunk_samples=C // stride, task_names=tuple(task_names),
                    digest=h.hexdigest(), seeds=seeds)
+
+    @classmethod
+    def concatenate(cls, parts: Sequence["ReflexWindows"]) -> "ReflexWindows":
+        """The windows of every part, in order (e.g. the demonstrations', then DAgger's:
+        ``training/dagger.py``), each keeping its split; ``force_scale`` recomputed over them
+        all; parts must share the rates, the window length and the task names."""
+        if not parts:
+            raise ValueError("nothing to concatenate")
+        first = parts[0]
+        for part in parts[1:]:
+            mine = (part.stride, part.chunk_samples, part.steps, part.task_names)
+            theirs = (first.stride, first.chunk_samples, first.steps, first.task_names)
+            if mine != theirs:
+                raise ValueError(f"windows of (stride, chunk_samples, steps, task_names) {mine} "
+                                 f"cannot join windows of {theirs}")
+        arrays = {name: np.concatenate([getattr(p, name) for p in parts]) for name in ARRAY_FIELDS}
+        arrays["force_scale"] = _force_scales(arrays)
+        seeds: dict = {}
+        for part in parts:
+            for task, values in part.seeds.items():
+                seeds[task] = sorted(set(seeds.get(task, [])) | set(values))
+        digest = hashlib.sha256("".join(p.digest for p in parts).encode()).hexdigest()
+        return cls(**arrays, stride=first.stride, chunk_samples=first.chunk_samples,
+                   task_names=first.task_names, digest=digest, seeds=seeds)
 
     @classmethod
     def from_store(cls, path: str | Path, gate, tasks: Sequence[str] | None = None,
