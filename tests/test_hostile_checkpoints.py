@@ -177,8 +177,9 @@ def test_the_shipped_checkpoints_are_their_listed_content_and_a_flip_in_one_is_r
         for path, read in ((checkpoint_path(kind), checkpoint.read_checkpoint),
                            (reflex_checkpoint_path(kind), reflex_checkpoint.read_reflex)):
             meta, tensors = read(path)  # verifies it
-            assert DIGEST_KEY not in meta
-            assert content_digest(meta, tensors) == SHIPPED_CONTENT_DIGESTS[path.name], path
+            digest = content_digest(meta, tensors)
+            assert digest == SHIPPED_CONTENT_DIGESTS[path.name], path
+            assert meta.get(DIGEST_KEY, digest) == digest, path  # a regenerated file's own digest
     copy = tmp_path / "flow.safetensors"
     shutil.copyfile(checkpoint_path("flow"), copy)
     start = _data_start(copy)

@@ -10,14 +10,15 @@ HERE = Path(__file__).parent
 # predate the digest that checkpoints now carry inside, and rewriting megabytes of weights in git
 # history to add 64 characters is not worth it: a file without its own digest loads only if its
 # content is one of these (so a flipped bit in a shipped file is still found). A regenerated
-# checkpoint carries its digest inside; its entry here is then unused.
+# checkpoint carries its digest inside (the reflexes since their DAgger round); its entry here
+# is the same digest, so a copy stripped of it still loads as shipped.
 SHIPPED_CONTENT_DIGESTS = {
     "dp.safetensors": "b07192745d089328da1154ca7ea6937ee7c8b8c9fd624475cf6392680ed6891a",
     "flow.safetensors": "4bc6c48e38f32201c671d4879965c90dabdac2002889c24ccdf355a4cf34d7ad",
     "wam.safetensors": "fe2e663e0273c32d9173cc04a37f3341d984b0fb3356c1c9ad7e561a5bd3f6a5",
-    "reflex_dp.safetensors": "0a571f221d11ae02bbcb524037b6c9008e3bb13cfa9b2d9faa09deec99b0c920",
-    "reflex_flow.safetensors": "2848d1130f13a968121a0f18b1a1f6cd27b694b0f5a38c7c64647e97708db056",
-    "reflex_wam.safetensors": "d159f85becf3e12e53e170245fd41f6dfe31b2478035743cedfbde26975975df",
+    "reflex_dp.safetensors": "d174fd8e3e0a1e6cbdc97323522b08bd064810298aef89e66a12b89edc9da53e",
+    "reflex_flow.safetensors": "bafb3930f8b489bceedcc76419805b90f6e0dcb4c560c029aa36c49e1d8a7754",
+    "reflex_wam.safetensors": "c8813a6fcd93f4a71c2b237f0988baf393d28ba9d845f5c6deafc4458c8b4394",
 }
 
 
