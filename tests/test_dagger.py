@@ -40,7 +40,7 @@ def test_a_rollout_is_labelled_by_the_manual_schedule_for_the_contact_arm_only()
     arrays = _rollout_arrays()
     phi = np.array([0.4, 0.5, 0.6])
     engaged = np.arange(50) >= 20
-    out = label_rollout(arrays, "right", UP, 4.0, phi, engaged)
+    out = label_rollout(arrays, {"left": np.zeros(3), "right": -4.0 * UP}, phi, engaged)
     np.testing.assert_array_equal(out["keypoints"], arrays["observation"][:, :6])
     np.testing.assert_array_equal(out["x_master"][:, 1], arrays["right_vic/pose_target"])
     np.testing.assert_array_equal(out["phase"], np.where(engaged, PHASE_II, PHASE_I))
@@ -52,9 +52,9 @@ def test_a_rollout_is_labelled_by_the_manual_schedule_for_the_contact_arm_only()
     np.testing.assert_array_equal(observation(out), arrays["observation"])  # the policy's input, rebuilt
     bad = dict(arrays, observation=arrays["observation"][:, ::-1])
     with pytest.raises(ValueError, match="observation"):
-        label_rollout(bad, "right", UP, 4.0, phi, engaged)
-    with pytest.raises(ValueError, match="axis"):
-        label_rollout(arrays, "right", np.full(3, np.nan), 4.0, phi, engaged)
+        label_rollout(bad, {"left": np.zeros(3), "right": -4.0 * UP}, phi, engaged)
+    with pytest.raises(ValueError, match="force per arm"):
+        label_rollout(arrays, {"left": np.zeros(3), "right": np.full(3, np.nan)}, phi, engaged)
 
 
 def test_dagger_windows_join_the_demonstrations_in_the_train_split():

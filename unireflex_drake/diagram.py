@@ -186,6 +186,18 @@ def _force_history(builder, scenario: Scenario, station: BimanualStation, force:
     return history.GetOutputPort("history")
 
 
+def manual_forces(scenario: Scenario, layout) -> dict[str, np.ndarray]:
+    """{arm: (3,) force on the environment}: Table 2's hand-set ``manual`` schedule for the task
+    `layout` of `scenario` — the task's target force along its contact axis on the contact arm,
+    zero on the other (also the DAgger expert's F_intent, ``training/dagger.py``)."""
+    from .tasks import TASKS
+
+    cfg = getattr(scenario, scenario.task)
+    script = TASKS[scenario.task].teleop_script(layout, cfg, scenario.teleop)
+    return {arm: (-cfg.target_force * np.asarray(script.contact_axis, float)
+                  if arm == script.contact_arm else np.zeros(3)) for arm in ARMS}
+
+
 def _add_reflex(builder, scenario: Scenario, station, policy, reflex: ReflexGRU, gates: dict,
                 vics: dict, targets: dict) -> None:
     """The GRU reflex — its feedback ``FEEDBACK`` (both TCP poses, both gates) — and per arm
@@ -213,14 +225,7 @@ def _add_reflex(builder, scenario: Scenario, station, policy, reflex: ReflexGRU,
         return builder.AddNamedSystem(name, ConstantVectorSource(np.asarray(value, float))
                                       ).get_output_port()
 
-    manual = {}  # "manual": each arm's hand-set Phase II force (the task's target on its axis)
-    if ablation == "manual":
-        from .tasks import TASKS
-
-        cfg = getattr(scenario, scenario.task)
-        script = TASKS[scenario.task].teleop_script(station.layout, cfg, scenario.teleop)
-        manual = {arm: (-cfg.target_force * np.asarray(script.contact_axis, float)
-                        if arm == script.contact_arm else np.zeros(3)) for arm in ARMS}
+    manual = manual_forces(scenario, station.layout) if ablation == "manual" else {}
     phi_base = vic_params.base_phi()  # the ablations without stiffness modulation
     position = np.vstack([np.eye(3), np.zeros((6, 3))])  # a 3-vector into a pose's position
     for arm in ARMS:

@@ -52,47 +52,43 @@ ARM_PORTS = ("tcp_pose", "wrench")
 PHASE_I, PHASE_II = 1, 2
 
 
-def label_rollout(arrays: dict, contact_arm: str, axis, force: float, phi_base,
-                  engaged: np.ndarray) -> dict[str, np.ndarray]:
+def label_rollout(arrays: dict, forces: dict, phi_base, engaged: np.ndarray) -> dict[str, np.ndarray]:
     """The DAGGER_FIELDS of one rollout's sampled `arrays` (``rollout.run_episode``: time,
     observation, gripper, {arm}.tcp_pose, {arm}.wrench, {arm}_vic/pose_target), labelled by the
-    expert (module docstring) for the task's `contact_arm`, contact `axis` (3, out of the
-    surface), target `force` [N] and base `phi_base` (3,); `engaged` (N,) bool: where the task's
-    contact is (the phase label)."""
+    expert (module docstring): `forces` {arm: (3,)} its F_intent (``diagram.manual_forces``),
+    `phi_base` (3,) its Φ_K; `engaged` (N,) bool: where the task's contact is (the phase label)."""
     from unireflex_drake.station.bimanual_station import ARMS
 
     t = np.asarray(arrays["time"], float)
     n = len(t)
-    axis = np.asarray(axis, float)
-    if axis.shape != (3,) or not np.isfinite(axis).all() or not (np.isfinite(force) and force >= 0):
-        raise ValueError(f"need a finite contact axis (3,) and force >= 0, got {axis!r}, {force}")
+    F = np.stack([np.asarray(forces[arm], float) for arm in ARMS])
+    if F.shape != (2, 3) or not np.isfinite(F).all():
+        raise ValueError(f"need a finite (3,) force per arm {ARMS}, got {forces!r}")
     poses = [np.asarray(arrays[f"{arm}.tcp_pose"], float) for arm in ARMS]
     obs = np.asarray(arrays["observation"], float)
     n_kp = obs.shape[1] - 2 * 9 - len(ARMS)  # observation = [keypoints, both poses, both grippers]
     if n_kp < 0 or not np.allclose(obs[:, n_kp:n_kp + 18], np.concatenate(poses, axis=1)):
         raise ValueError("the observation is not [keypoints, left pose, right pose, grippers] "
                          "(dataset.loader.observation's layout)")
-    F_intent = np.zeros((n, 2, 3))
-    F_intent[:, ARMS.index(contact_arm)] = -float(force) * axis
     return {"time": t, "phase": np.where(np.asarray(engaged, bool), PHASE_II, PHASE_I).astype(np.int64),
             "keypoints": obs[:, :n_kp], "x_slave": np.stack(poses, axis=1),
             "x_master": np.stack([np.asarray(arrays[f"{arm}_vic/pose_target"], float) for arm in ARMS], axis=1),
             "gripper": np.asarray(arrays["gripper"], float),
             "wrench": np.stack([np.asarray(arrays[f"{arm}.wrench"], float) for arm in ARMS], axis=1),
-            "delta_x": np.zeros((n, 2, 3)), "F_intent": F_intent,
+            "delta_x": np.zeros((n, 2, 3)), "F_intent": np.broadcast_to(F, (n, 2, 3)).copy(),
             "K_label": np.broadcast_to(np.diag(np.asarray(phi_base, float)), (n, 2, 3, 3)).copy()}
 
 
-def rollout_job(index: int, task: str, seed: int, backbone_path: str, reflex_path: str,
-                duration: float) -> dict:
-    """One labelled rollout (a pool job: names in, arrays out): ``{"index", "arrays", "attrs",
-    "wall_s"}``."""
+def rollout_job(task: str, seed: int, backbone_path: str, reflex_path: str, duration: float) -> dict:
+    """One labelled rollout (a pool job: names in, arrays out): ``{"arrays", "attrs"}``."""
+    from pydrake.common.yaml import yaml_dump_typed
+
+    from unireflex_drake.diagram import manual_forces
     from unireflex_drake.evaluate.episode import _backbone, _reflex
     from unireflex_drake.evaluate.suites import EXECUTOR
     from unireflex_drake.evaluation import contact_force, episode_override, evaluate_episode_log
     from unireflex_drake.scenario import load_scenario
     from unireflex_drake.station.bimanual_station import ARMS
-    from unireflex_drake.tasks import TASKS
 
     start = time.perf_counter()
     override = episode_override(seed, duration, "", "none", EXECUTOR)
@@ -102,17 +98,13 @@ def rollout_job(index: int, task: str, seed: int, backbone_path: str, reflex_pat
     ports = ("observation",) + tuple(f"{arm}.{p}" for arm in ARMS for p in ARM_PORTS) + tuple(
         f"{arm}_vic/pose_target" for arm in ARMS)
     log = evaluate_episode_log(scenario, _backbone(backbone_path), reflex, ports=ports)
-    cfg = getattr(scenario, task)
-    script = TASKS[task].teleop_script(log.layout, cfg, scenario.teleop)
     _, engaged, _ = contact_force(scenario, log.arrays, log.layout, log.held_masses)
-    arrays = label_rollout(log.arrays, script.contact_arm, script.contact_axis, cfg.target_force,
-                           c.vic.base_phi(), engaged)
-    from pydrake.common.yaml import yaml_dump_typed
-
+    arrays = label_rollout(log.arrays, manual_forces(scenario, log.layout), c.vic.base_phi(), engaged)
     attrs = {"seed": int(seed), "scenario_yaml": yaml_dump_typed(scenario), "dagger": True,
              "rollout_status": log.status, "safety_stops": sum(v is not None for v in log.safety.values()),
-             "backbone_sha256": _file_digest(backbone_path), "reflex_sha256": _file_digest(reflex_path)}
-    return {"index": index, "arrays": arrays, "attrs": attrs, "wall_s": time.perf_counter() - start}
+             "backbone_sha256": _file_digest(backbone_path), "reflex_sha256": _file_digest(reflex_path),
+             "wall_s": time.perf_counter() - start}
+    return {"arrays": arrays, "attrs": attrs}
 
 
 def _file_digest(path: str) -> str:
@@ -145,7 +137,7 @@ def collect_dagger(out: str | Path, backbone: str, reflex: str, tasks=DEFAULT_TA
                                          f"{attrs.get(key)}, not {value}: a DAgger store holds "
                                          f"one learner's states (choose another --out)")
                 continue
-            jobs.append(((task, i), (i, task, i, str(backbone), str(reflex), float(duration))))
+            jobs.append(((task, i), (task, i, str(backbone), str(reflex), float(duration))))
     written: dict[str, list[str]] = {task: [] for task in tasks}
     bar = tqdm(total=len(jobs), unit="rollout", disable=not progress, desc="dagger", file=sys.stderr)
 
