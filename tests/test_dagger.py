@@ -40,7 +40,7 @@ def test_a_rollout_is_labelled_by_the_manual_schedule_for_the_contact_arm_only()
     arrays = _rollout_arrays()
     phi = np.array([0.4, 0.5, 0.6])
     engaged = np.arange(50) >= 20
-    out = label_rollout(arrays, {"left": np.zeros(3), "right": -4.0 * UP}, phi, engaged)
+    out = label_rollout(arrays, {"left": (np.zeros(3), None), "right": (-4.0 * UP, None)}, phi, engaged)
     np.testing.assert_array_equal(out["keypoints"], arrays["observation"][:, :6])
     np.testing.assert_array_equal(out["x_master"][:, 1], arrays["right_vic/pose_target"])
     np.testing.assert_array_equal(out["phase"], np.where(engaged, PHASE_II, PHASE_I))
@@ -52,9 +52,22 @@ def test_a_rollout_is_labelled_by_the_manual_schedule_for_the_contact_arm_only()
     np.testing.assert_array_equal(observation(out), arrays["observation"])  # the policy's input, rebuilt
     bad = dict(arrays, observation=arrays["observation"][:, ::-1])
     with pytest.raises(ValueError, match="observation"):
-        label_rollout(bad, {"left": np.zeros(3), "right": -4.0 * UP}, phi, engaged)
+        label_rollout(bad, {"left": (np.zeros(3), None), "right": (-4.0 * UP, None)}, phi, engaged)
     with pytest.raises(ValueError, match="force per arm"):
         label_rollout(arrays, {"left": np.zeros(3), "right": np.full(3, np.nan)}, phi, engaged)
+
+
+def test_an_insertion_is_labelled_with_the_target_held_at_the_hand_along_the_push():
+    """Plug's expert (TeleopScript.hold_axis_at_hand): Δx moves the chunk's target back to the
+    hand along the push where it is deeper — 10 mm at the end — and not where it pulls back."""
+    arrays = _rollout_arrays()
+    out = label_rollout(arrays, {"left": (np.zeros(3), None), "right": (-4.0 * UP, -UP)},
+                        np.full(3, 0.5), np.arange(50) >= 20)
+    depth = np.linspace(-0.005, 0.01, 50)  # how far the target is into the surface
+    np.testing.assert_allclose(out["delta_x"][:, 1], np.maximum(depth, 0)[:, None] * -UP, atol=1e-15)
+    np.testing.assert_array_equal(out["delta_x"][:, 0], 0.0)
+    held = out["x_master"][:, 1, :3] - out["delta_x"][:, 1]  # the expert's x_reflex
+    np.testing.assert_allclose(held[depth > 0], out["x_slave"][depth > 0, 1, :3], atol=1e-15)
 
 
 def test_dagger_windows_join_the_demonstrations_in_the_train_split():
@@ -88,7 +101,7 @@ def test_stage2_reads_a_dagger_store_beside_the_demonstrations(tmp_path):
     config = Stage2Config(backbone="unused", out=str(tmp_path / "r.safetensors"),
                           data=str(tmp_path / "demos.zarr"))
     demos = windows_for(config, backbone)
-    config.dagger, config.dagger_repeat = str(tmp_path / "dagger.zarr"), 3
+    config.dagger, config.dagger_repeat = [str(tmp_path / "dagger.zarr")], 3
     joined = windows_for(config, backbone)
     per_rollout = len(demos) // 6  # every synthetic episode has as many windows
     assert len(joined) == len(demos) + 3 * 2 * per_rollout

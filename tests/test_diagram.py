@@ -192,6 +192,35 @@ def test_each_ablation_wires_what_it_says_into_the_vics(scenario, ablation):
         assert vic.GetInputPort("contact_force").HasValue(vic_context)
 
 
+def test_plug_chargers_manual_schedule_holds_the_inserting_arms_target_at_the_hand():
+    """On an insertion (TeleopScript.hold_axis_at_hand) the manual row's x_reflex is the chunk's
+    target through AxisHeldTarget along the push into the socket (−z_S), on the inserting arm
+    only; the other arm's is the chunk's."""
+    from unireflex_drake.diagram import manual_schedule
+    from unireflex_drake.station.bimanual_station import MakeBimanualStation
+
+    case = load_scenario("plug_charger_demo", override="{controllers: {ablation: manual, reflex: {hidden_dim: 32}}}")
+    backbone = small_backbone(MakeBimanualStation(case).observation_size)
+    diagram = MakeUniReflexDiagram(case, backbone, make_reflex_network(case, backbone))
+    context = diagram.CreateDefaultContext()
+    station = diagram.GetSubsystemByName("station")
+    schedule = manual_schedule(case, station.layout)
+    z_S = station.layout.object("socket").X_WO.rotation().matrix()[:, 2]
+    np.testing.assert_allclose(schedule["right"][1], -z_S, atol=1e-12)
+    np.testing.assert_allclose(schedule["right"][0], case.plug_charger.target_force * -z_S, atol=1e-12)
+    assert schedule["left"][1] is None and not diagram.HasSubsystemNamed("left_axis_held_target")
+    held = diagram.GetSubsystemByName("right_axis_held_target")
+    held_context = held.GetMyContextFromRoot(context)
+    vics = {arm: diagram.GetSubsystemByName(f"{arm}_vic") for arm in ("left", "right")}
+    read = {arm: {name: vic.GetInputPort(name).Eval(vic.GetMyContextFromRoot(context))
+                  for name in ("pose_target", "x_reflex")} for arm, vic in vics.items()}
+    np.testing.assert_array_equal(held.GetInputPort("target").Eval(held_context), read["right"]["pose_target"])
+    np.testing.assert_array_equal(held.GetInputPort("tcp_pose").Eval(held_context),
+                                  station.GetOutputPort("right.tcp_pose").Eval(station.GetMyContextFromRoot(context)))
+    np.testing.assert_array_equal(held.GetOutputPort("target").Eval(held_context), read["right"]["x_reflex"])
+    np.testing.assert_array_equal(read["left"]["x_reflex"], read["left"]["pose_target"])
+
+
 def test_a_reflex_deployed_off_its_contract_is_refused_naming_both_values(scenario):
     from dataclasses import replace
 

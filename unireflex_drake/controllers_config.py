@@ -96,7 +96,8 @@ ABLATIONS = {
     "ungated": "g = 1 throughout: the reflex's outputs act without the contact gate",
     "delta_x_force": "force by position: the target moved by F_ref / k_base, base stiffness, no F_ref",
     "manual": "a hand-set per-task schedule: the task's target force along its contact axis on "
-              "the contact arm once its gate is on, base stiffness, the chunk's target",
+              "the contact arm once its gate is on, base stiffness, the chunk's target (held at "
+              "the hand along the push on an insertion, TeleopScript.hold_axis_at_hand)",
 }
 
 

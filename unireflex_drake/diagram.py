@@ -16,6 +16,7 @@ from .networks.reactive_diffusion import ReactiveDiffusionBackbone
 from .scenario import Scenario
 from .station.bimanual_station import ARMS, BimanualStation, MakeBimanualStation, arm_base_pose
 from .systems.actuation_monitor import ActuationMonitor
+from .systems.axis_held_target import AxisHeldTarget
 from .systems.chunk_policy import ChunkPolicy
 from .systems.contact_gate import ContactGate
 from .systems.external_joint_torque import ExternalJointTorque
@@ -186,16 +187,20 @@ def _force_history(builder, scenario: Scenario, station: BimanualStation, force:
     return history.GetOutputPort("history")
 
 
-def manual_forces(scenario: Scenario, layout) -> dict[str, np.ndarray]:
-    """{arm: (3,) force on the environment}: Table 2's hand-set ``manual`` schedule for the task
-    `layout` of `scenario` — the task's target force along its contact axis on the contact arm,
-    zero on the other (also the DAgger expert's F_intent, ``training/dagger.py``)."""
+def manual_schedule(scenario: Scenario, layout) -> dict[str, tuple[np.ndarray, np.ndarray | None]]:
+    """{arm: (F (3,), push)}: Table 2's hand-set ``manual`` schedule for the task `layout` of
+    `scenario` (also the DAgger expert, ``training/dagger.py``). F, the force on the environment:
+    the task's target force along its contact axis on the contact arm, zero on the other; push:
+    on the contact arm of an insertion (``TeleopScript.hold_axis_at_hand``) F's unit direction,
+    along which its target is held at the hand (``systems/axis_held_target.py``), else None
+    (the chunk's target)."""
     from .tasks import TASKS
 
     cfg = getattr(scenario, scenario.task)
     script = TASKS[scenario.task].teleop_script(layout, cfg, scenario.teleop)
-    return {arm: (-cfg.target_force * np.asarray(script.contact_axis, float)
-                  if arm == script.contact_arm else np.zeros(3)) for arm in ARMS}
+    push = -np.asarray(script.contact_axis, float) / np.linalg.norm(script.contact_axis)
+    return {arm: (cfg.target_force * push, push if script.hold_axis_at_hand else None)
+            if arm == script.contact_arm else (np.zeros(3), None) for arm in ARMS}
 
 
 def _add_reflex(builder, scenario: Scenario, station, policy, reflex: ReflexGRU, gates: dict,
@@ -225,13 +230,18 @@ def _add_reflex(builder, scenario: Scenario, station, policy, reflex: ReflexGRU,
         return builder.AddNamedSystem(name, ConstantVectorSource(np.asarray(value, float))
                                       ).get_output_port()
 
-    manual = manual_forces(scenario, station.layout) if ablation == "manual" else {}
+    manual = manual_schedule(scenario, station.layout) if ablation == "manual" else {}
     phi_base = vic_params.base_phi()  # the ablations without stiffness modulation
     position = np.vstack([np.eye(3), np.zeros((6, 3))])  # a 3-vector into a pose's position
     for arm in ARMS:
         vic = vics[arm]
         delta, F_ref, Phi_K = (gru.GetOutputPort(f"{arm}.{name}") for name in ("delta_x", "F_ref", "Phi_K"))
         terms = [targets[arm]]
+        if ablation == "manual" and manual[arm][1] is not None:
+            held = builder.AddNamedSystem(f"{arm}_axis_held_target", AxisHeldTarget(manual[arm][1]))
+            builder.Connect(targets[arm], held.GetInputPort("target"))
+            builder.Connect(station.GetOutputPort(f"{arm}.tcp_pose"), held.GetInputPort("tcp_pose"))
+            terms = [held.GetOutputPort("target")]
         if ablation not in ("chunk_target", "wrench_only", "manual"):
             terms.append(builder.AddNamedSystem(f"{arm}_delta_x_offset", MatrixGain(-position)))
             builder.Connect(delta, terms[-1].get_input_port())
@@ -245,7 +255,7 @@ def _add_reflex(builder, scenario: Scenario, station, policy, reflex: ReflexGRU,
                 builder.Connect(term if i == 0 else term.get_output_port(), adder.get_input_port(i))
             x_reflex = adder.get_output_port()
         else:
-            x_reflex = targets[arm]
+            x_reflex = terms[0]
         if ablation in ("fixed_stiffness", "wrench_only", "delta_x_force", "manual"):
             Phi_K = constant(f"{arm}_phi_base", phi_base)
         elif ablation == "isotropic":
@@ -253,7 +263,7 @@ def _add_reflex(builder, scenario: Scenario, station, policy, reflex: ReflexGRU,
         if ablation in ("no_force", "delta_x_force"):
             F_ref = constant(f"{arm}_no_force", np.zeros(3))
         elif ablation == "manual":
-            F_ref = constant(f"{arm}_manual_force", manual[arm])
+            F_ref = constant(f"{arm}_manual_force", manual[arm][0])
         g = constant(f"{arm}_ungated", [1.0]) if ablation == "ungated" else gates[arm].GetOutputPort("gate")
         builder.Connect(g, vic.GetInputPort("gate"))
         builder.Connect(gates[arm].GetOutputPort("contact_force"), vic.GetInputPort("contact_force"))

@@ -54,6 +54,25 @@ def show_figure(fig, dpi: int = 100):
     return Image(data=buffer.getvalue())
 
 
+def committed_records(*folders: str) -> list[dict]:
+    """The episode records of the committed evaluations ``docs/results/<folder>/episodes.jsonl.gz``
+    of this checkout (what ``evaluate.report`` tabulates and plots)."""
+    import gzip
+    import json
+    from pathlib import Path
+
+    results = Path(__file__).resolve().parents[1] / "docs" / "results"
+    records = []
+    for folder in folders:
+        path = results / folder / "episodes.jsonl.gz"
+        if not path.exists():
+            known = sorted(p.parent.name for p in results.glob("*/episodes.jsonl.gz"))
+            raise FileNotFoundError(f"no committed evaluation {folder!r} ({path}); there are {known}")
+        with gzip.open(path, "rt") as f:
+            records += [json.loads(line) for line in f]
+    return records
+
+
 def subsystem_ports(diagram) -> dict[str, dict[str, list[str]]]:
     """{subsystem name: {"inputs": [...], "outputs": [...]}} of a diagram's direct subsystems."""
     return {s.get_name(): {"inputs": [s.get_input_port(i).get_name()

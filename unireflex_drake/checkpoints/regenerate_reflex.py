@@ -1,15 +1,16 @@
 """Regenerates the shipped reflex checkpoints (Stage II on each shipped backbone).
 
     python -m unireflex_drake.checkpoints.regenerate_reflex [--data data/demos.zarr]
-        [--dagger data/dagger_{kind}.zarr [--continue]] [--epochs 20] [--lr 1e-3]
+        [--dagger data/dagger_{kind}.zarr ... [--dagger-repeat 2] [--continue]] [--epochs 20] [--lr 1e-3]
         [--kinds dp flow wam] [--threads 2] [--overwrite]
 
 For each kind: Stage II (training/stage2.py, seeded) on every task of `data` — the dataset the
 backbones were trained on (``regenerate`` collects it) — on top of the frozen shipped backbone,
 written in half precision as ``reflex_{kind}.safetensors`` beside it (refused if one is there
-already, unless `--overwrite`). With `--dagger` (a path with ``{kind}``), also on each kind's
-DAgger store (``training/dagger.py``: the loop's states, rolled out with the reflex shipped
-before, labelled by the contact expert). The latents are cached in ``data/cache``. Prints each
+already, unless `--overwrite`). With `--dagger` (paths with ``{kind}``, one store per round), also
+on each kind's DAgger stores (``training/dagger.py``: the loop's states, rolled out with the
+reflex shipped before, labelled by the contact expert), each window `--dagger-repeat` times per
+epoch. The latents are cached in ``data/cache``. Prints each
 reflex's test-split metrics.
 
 The shipped reflexes are one DAgger round (the store records the sha256 of the reflex it was
@@ -36,8 +37,10 @@ from unireflex_drake.checkpoints import HERE, checkpoint_path, reflex_checkpoint
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", default="data/demos.zarr")
-    parser.add_argument("--dagger", default="", help="DAgger store per kind, e.g. "
-                        "data/dagger_{kind}.zarr (default: the demonstrations only)")
+    parser.add_argument("--dagger", nargs="+", default=[], help="DAgger stores per kind, one per "
+                        "round, e.g. data/dagger_{kind}.zarr (default: the demonstrations only)")
+    parser.add_argument("--dagger-repeat", type=int, default=2,
+                        help="times per epoch each DAgger window is trained on (Stage2Config.dagger_repeat)")
     parser.add_argument("--continue", dest="resume", action="store_true",
                         help="continue each kind's shipped reflex (a DAgger round) instead of a fresh one")
     parser.add_argument("--epochs", type=int, default=20)
@@ -58,7 +61,8 @@ def main(argv=None):
     for kind in args.kinds:
         out = HERE / f"reflex_{kind}.training.safetensors"
         config = Stage2Config(backbone=str(checkpoint_path(kind)), data=args.data, out=str(out),
-                              dagger=args.dagger.format(kind=kind), lr=args.lr,
+                              dagger=[p.format(kind=kind) for p in args.dagger],
+                              dagger_repeat=args.dagger_repeat, lr=args.lr,
                               init=str(reflex_checkpoint_path(kind)) if args.resume else "",
                               cache_dir=str(Path(args.data).parent / "cache"), epochs=args.epochs,
                               half=True)

@@ -308,7 +308,7 @@ def teleop_script(layout: TaskLayout, cfg: PlugChargerConfig, teleop=None) -> Te
         changes.append(GraspChange("right", CHARGER, False, "release"))
     return TeleopScript(masters={"right": (X_start, segments)}, grasp_changes=tuple(changes),
                         contact_segments=("insert", "press", "relax", "release"),
-                        contact_axis=z_S, contact_arm="right")
+                        contact_axis=z_S, contact_arm="right", hold_axis_at_hand=True)
 
 
 # --- success tests, from the physical state only (true keypoints, grasp status) ---

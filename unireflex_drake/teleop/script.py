@@ -51,7 +51,10 @@ class TeleopScript:
     named "retreat" starts. `engaged(arrays)`, if given, replaces that force test by the task's
     own (N,) boolean (e.g. the note's adhesive under load). `contact_axis` (3,): the direction
     the task's "normal force" is reported along (the force on the contact arm's hand);
-    `contact_arm`: whose wrist feels it.
+    `contact_arm`: whose wrist feels it. `hold_axis_at_hand`, for an insertion: Table 2's ``manual``
+    schedule (the DAgger expert) holds the contact arm's target at the hand along the push where
+    the chunk's is deeper, leaving the press to the task's target force
+    (``systems/axis_held_target.py``).
     """
 
     masters: dict[str, tuple[RigidTransform, list[Segment]]]
@@ -60,3 +63,4 @@ class TeleopScript:
     contact_axis: np.ndarray
     contact_arm: str
     engaged: Callable[[dict], np.ndarray] | None = None
+    hold_axis_at_hand: bool = False

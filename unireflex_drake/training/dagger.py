@@ -19,7 +19,16 @@ an expert:
    along its contact axis (F_intent = −f·axis, the force on the environment; ReflexWindows then
    multiplies it by the gate, as for demonstrations), the chunk's own target (Δx = 0) and the
    base stiffness (K_label = diag(Φ_base)); nothing and the base stiffness for the other arm;
-   x_master := the chunk's pose target (what the policy commanded);
+   x_master := the chunk's pose target (what the policy commanded). On an insertion (Plug
+   Charger, ``TeleopScript.hold_axis_at_hand``) the expert holds the target at the hand along
+   the push where the chunk's is deeper (Δx = that depth along the push,
+   ``systems/axis_held_target.py``), so the press is f alone: the chunk's target sits
+   ~12 mm past the socket's face, and the spring on it pressed 17–21 N, whose friction pins
+   the plug beside the hole. In the loop (DP, validation seeds 2500–2519) that rule has frozen
+   DP's Phase II on every seed (70 %) at F-err 0.24 (frozen 0.55, the learned reflex 0.94);
+   holding the target on the socket's axis as well (from the layout's socket pose and the
+   nominal grasp) inserted 1 of the first 7 seeds against 4: the policy's grasp is not the
+   nominal one;
 3. store each as a Stage II episode (``DAGGER_FIELDS``); ``Stage2Config.dagger`` trains on them
    beside the demonstrations.
 
@@ -29,12 +38,19 @@ frozen DP's chunk lifts off the box before it is upright and only a press that g
 pushes it over. Holding the target at the hand along the axis instead, hybrid force/position
 control, left only f to pivot the box: 0 of 2 flipped.)
 
+A second round (DP: 40 Flip and 20 Plug rollouts of the shipped reflex, the insertion rule above,
+``--dagger-repeat 4`` beside the first round's store) fitted the expert: teacher-forced on its
+rollouts, F_ref's relative L1 to the labels fell from 0.75 to 0.14 on Flip and from 0.78 to 0.14
+on Plug. The loop did not move: on validation seeds 2500–2539, Phase II 31/40 on Flip and 27/40
+on Plug against the shipped reflex's 32/40 and 29/40, with lower peak forces. The expert is the
+ceiling: the ``manual`` row itself has 16/20 on Flip (2500–2519), the reflex's own 16/20. The
+round is not shipped.
+
 A rerun completes what is missing; an episode already there from another backbone or reflex is
 an error (the labels would mix learners).
 """
 
 import argparse
-import hashlib
 import os
 import sys
 import time
@@ -42,6 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
+from unireflex_drake.evaluate.runner import file_sha256
 from unireflex_drake.jobs import consume, run_jobs, worker_init
 
 DAGGER_FIELDS = {"time": (), "phase": (), "keypoints": None, "x_slave": (2, 9), "x_master": (2, 9),
@@ -52,19 +69,25 @@ ARM_PORTS = ("tcp_pose", "wrench")
 PHASE_I, PHASE_II = 1, 2
 
 
-def label_rollout(arrays: dict, forces: dict, phi_base, engaged: np.ndarray) -> dict[str, np.ndarray]:
+def label_rollout(arrays: dict, schedule: dict, phi_base, engaged: np.ndarray) -> dict[str, np.ndarray]:
     """The DAGGER_FIELDS of one rollout's sampled `arrays` (``rollout.run_episode``: time,
     observation, gripper, {arm}.tcp_pose, {arm}.wrench, {arm}_vic/pose_target), labelled by the
-    expert (module docstring): `forces` {arm: (3,)} its F_intent (``diagram.manual_forces``),
-    `phi_base` (3,) its Φ_K; `engaged` (N,) bool: where the task's contact is (the phase label)."""
+    expert (module docstring): `schedule` {arm: (F (3,), push (3,) or None)} its F_intent and
+    the direction it holds the target at the hand along (``diagram.manual_schedule``), `phi_base` (3,) its Φ_K;
+    `engaged` (N,) bool: where the task's contact is (the phase label)."""
     from unireflex_drake.station.bimanual_station import ARMS
+    from unireflex_drake.systems.axis_held_target import axis_held_offset
 
     t = np.asarray(arrays["time"], float)
     n = len(t)
-    F = np.stack([np.asarray(forces[arm], float) for arm in ARMS])
+    F = np.stack([np.asarray(schedule[arm][0], float) for arm in ARMS])
     if F.shape != (2, 3) or not np.isfinite(F).all():
-        raise ValueError(f"need a finite (3,) force per arm {ARMS}, got {forces!r}")
+        raise ValueError(f"need a finite (3,) force per arm {ARMS}, got {schedule!r}")
     poses = [np.asarray(arrays[f"{arm}.tcp_pose"], float) for arm in ARMS]
+    targets = [np.asarray(arrays[f"{arm}_vic/pose_target"], float) for arm in ARMS]
+    delta = np.stack([np.zeros((n, 3)) if schedule[arm][1] is None else
+                      axis_held_offset(target, pose, schedule[arm][1])
+                      for arm, target, pose in zip(ARMS, targets, poses)], axis=1)
     obs = np.asarray(arrays["observation"], float)
     n_kp = obs.shape[1] - 2 * 9 - len(ARMS)  # observation = [keypoints, both poses, both grippers]
     if n_kp < 0 or not np.allclose(obs[:, n_kp:n_kp + 18], np.concatenate(poses, axis=1)):
@@ -72,10 +95,10 @@ def label_rollout(arrays: dict, forces: dict, phi_base, engaged: np.ndarray) -> 
                          "(dataset.loader.observation's layout)")
     return {"time": t, "phase": np.where(np.asarray(engaged, bool), PHASE_II, PHASE_I).astype(np.int64),
             "keypoints": obs[:, :n_kp], "x_slave": np.stack(poses, axis=1),
-            "x_master": np.stack([np.asarray(arrays[f"{arm}_vic/pose_target"], float) for arm in ARMS], axis=1),
+            "x_master": np.stack(targets, axis=1),
             "gripper": np.asarray(arrays["gripper"], float),
             "wrench": np.stack([np.asarray(arrays[f"{arm}.wrench"], float) for arm in ARMS], axis=1),
-            "delta_x": np.zeros((n, 2, 3)), "F_intent": np.broadcast_to(F, (n, 2, 3)).copy(),
+            "delta_x": delta, "F_intent": np.broadcast_to(F, (n, 2, 3)).copy(),
             "K_label": np.broadcast_to(np.diag(np.asarray(phi_base, float)), (n, 2, 3, 3)).copy()}
 
 
@@ -83,7 +106,7 @@ def rollout_job(task: str, seed: int, backbone_path: str, reflex_path: str, dura
     """One labelled rollout (a pool job: names in, arrays out): ``{"arrays", "attrs"}``."""
     from pydrake.common.yaml import yaml_dump_typed
 
-    from unireflex_drake.diagram import manual_forces
+    from unireflex_drake.diagram import manual_schedule
     from unireflex_drake.evaluate.episode import _backbone, _reflex
     from unireflex_drake.evaluate.suites import EXECUTOR
     from unireflex_drake.evaluation import contact_force, episode_override, evaluate_episode_log
@@ -99,16 +122,12 @@ def rollout_job(task: str, seed: int, backbone_path: str, reflex_path: str, dura
         f"{arm}_vic/pose_target" for arm in ARMS)
     log = evaluate_episode_log(scenario, _backbone(backbone_path), reflex, ports=ports)
     _, engaged, _ = contact_force(scenario, log.arrays, log.layout, log.held_masses)
-    arrays = label_rollout(log.arrays, manual_forces(scenario, log.layout), c.vic.base_phi(), engaged)
+    arrays = label_rollout(log.arrays, manual_schedule(scenario, log.layout), c.vic.base_phi(), engaged)
     attrs = {"seed": int(seed), "scenario_yaml": yaml_dump_typed(scenario), "dagger": True,
              "rollout_status": log.status, "safety_stops": sum(v is not None for v in log.safety.values()),
-             "backbone_sha256": _file_digest(backbone_path), "reflex_sha256": _file_digest(reflex_path),
+             "backbone_sha256": file_sha256(backbone_path), "reflex_sha256": file_sha256(reflex_path),
              "wall_s": time.perf_counter() - start}
     return {"arrays": arrays, "attrs": attrs}
-
-
-def _file_digest(path: str) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def collect_dagger(out: str | Path, backbone: str, reflex: str, tasks=DEFAULT_TASKS,
@@ -124,7 +143,7 @@ def collect_dagger(out: str | Path, backbone: str, reflex: str, tasks=DEFAULT_TA
         raise ValueError(f"need episodes >= 1, workers >= 1, duration > 0; got {episodes}, "
                          f"{workers}, {duration}")
     store = EpisodeStore(out, fields=DAGGER_FIELDS)
-    digests = {"backbone_sha256": _file_digest(backbone), "reflex_sha256": _file_digest(reflex)}
+    digests = {"backbone_sha256": file_sha256(backbone), "reflex_sha256": file_sha256(reflex)}
     jobs = []
     for task in tasks:
         for i in range(episodes):

@@ -175,7 +175,8 @@ def held_out(reflex_path, data=None, backbone_path=None, progress: bool = False)
     recorded = meta.get("info", {}).get("stage2")
     if recorded is None:
         raise ValueError(f"{reflex_path} records no Stage II config (info.stage2): not made by train_stage2")
-    config = Stage2Config(**{**recorded, "data": str(data or recorded["data"]),
+    # The held-out split is the demonstrations' (DAgger rollouts are all train windows: not needed).
+    config = Stage2Config(**{**recorded, "data": str(data or recorded["data"]), "dagger": [],
                              "backbone": str(backbone_path or recorded["backbone"])})
     backbone = freeze(load_checkpoint(config.backbone))
     reflex = load_reflex(reflex_path, backbone)

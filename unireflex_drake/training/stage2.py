@@ -63,9 +63,10 @@ class Stage2Config:
 
     backbone: str = ""  # the frozen backbone's checkpoint (.safetensors)
     data: str = ""  # the dataset store
-    # A DAgger store (training/dagger.py: closed-loop rollouts labelled by the contact expert),
-    # trained on beside `data` (every rollout in the train split), or "" for none.
-    dagger: str = ""
+    # DAgger stores (training/dagger.py: closed-loop rollouts labelled by the contact expert), one
+    # per round — DAgger aggregates every round's — trained on beside `data` (every rollout in
+    # the train split); empty for none.
+    dagger: list = field(default_factory=list)
     # How many times each DAgger window is trained on per epoch: the loop's states are few
     # beside the demonstrations' (20 rollouts of a task against up to 200 demonstrations).
     dagger_repeat: int = 2
@@ -167,15 +168,17 @@ def windows_for(config: Stage2Config, backbone: torch.nn.Module) -> ReflexWindow
     demos = ReflexWindows.from_store(config.data, c.gate, tasks=config.tasks or None,
                                      val_fraction=config.val_fraction,
                                      test_fraction=config.test_fraction, **common)
-    if not config.dagger:
-        return demos
+    if isinstance(config.dagger, str):
+        raise TypeError(f"Stage2Config.dagger is a list of stores, got the string {config.dagger!r}")
     from unireflex_drake.dataset import EpisodeStore
 
-    tasks = [t for t in EpisodeStore(config.dagger, mode="r").tasks()
-             if not config.tasks or t in config.tasks]
-    rollouts = ReflexWindows.from_store(config.dagger, c.gate, tasks=tasks, val_fraction=0.0,
-                                        test_fraction=0.0, **common)
-    return ReflexWindows.concatenate([demos] + [rollouts] * config.dagger_repeat)
+    rounds = []
+    for store in config.dagger:
+        tasks = [t for t in EpisodeStore(store, mode="r").tasks()
+                 if not config.tasks or t in config.tasks]
+        rounds.append(ReflexWindows.from_store(store, c.gate, tasks=tasks, val_fraction=0.0,
+                                               test_fraction=0.0, **common))
+    return ReflexWindows.concatenate([demos] + rounds * config.dagger_repeat) if rounds else demos
 
 
 def make_reflex(backbone: torch.nn.Module, windows: ReflexWindows, config: Stage2Config) -> ReflexGRU:
@@ -281,6 +284,12 @@ def train_stage2(config: Stage2Config, windows: ReflexWindows | None = None, pro
 
     # 4. model
     reflex = make_reflex(backbone, windows, config)
+    if config.init:  # the learner continued: named by content, its path may be replaced (regenerate_reflex)
+        from unireflex_drake.evaluate.runner import file_sha256
+
+        init_sha256 = file_sha256(config.init)
+    else:
+        init_sha256 = ""
     trainable = [p for p in reflex.parameters() if p.requires_grad]
     optimizer = torch.optim.AdamW(trainable, lr=config.lr, weight_decay=config.weight_decay)
     train_ids, val_ids = windows.indices(TRAIN), windows.indices(VAL)
@@ -323,7 +332,7 @@ def train_stage2(config: Stage2Config, windows: ReflexWindows | None = None, pro
         raise RuntimeError("stage II changed the frozen backbone")  # cannot happen: it is never optimised
     test_ids = windows.indices(TEST)
     metrics = reflex_metrics(reflex, windows, z, test_ids if len(test_ids) else val_ids)
-    info = {"stage2": {k: v for k, v in dataclasses.asdict(config).items()},
+    info = {"stage2": {k: v for k, v in dataclasses.asdict(config).items()}, "init_sha256": init_sha256,
             "data": windows.describe(), "latent_cache": str(cache), "best_epoch": best_epoch,
             "train_losses": train_losses, "val_losses": val_losses, "test_metrics": metrics}
     save_reflex(reflex, backbone, out, half=config.half, overwrite=True, info=info)
