@@ -2,6 +2,7 @@
 gradient, teacher forcing equals GruReflex stepping in a Drake diagram, the latent cache, the reflex
 checkpoint (round trip; another backbone or rate refused, named), and the CLI."""
 
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -327,7 +328,7 @@ def test_stage2_continues_a_reflex_checkpoint_with_its_normaliser(trained, windo
         torch.testing.assert_close(after[name], before[name])
     assert any(not torch.equal(after[k], before[k]) for k in before if "weight" in k)
     assert meta1["contract"] == meta0["contract"]
-    import hashlib  # the learner is named by content: regenerate_reflex replaces the file it continued
+    # the learner is named by content: regenerate_reflex replaces the file it continued
     assert meta1["info"]["init_sha256"] == hashlib.sha256(Path(result.out).read_bytes()).hexdigest()
     assert meta0["info"]["init_sha256"] == ""
     other_gate = dataclasses.replace(more, override="{controllers: {reflex: {hidden_dim: 16}, "

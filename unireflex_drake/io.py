@@ -1,9 +1,12 @@
-"""Atomic file writes (a reader never sees half a file, and an interrupted write leaves none)
-and append-only JSON-lines logs (an interrupted append is never read back as a record)."""
+"""Atomic file writes (a reader never sees half a file, and an interrupted write leaves none),
+append-only JSON-lines logs (an interrupted append is never read back as a record) and a file's
+content digest (how records and checkpoints name the checkpoints they came from)."""
 
+import hashlib
 import json
 import os
 import tempfile
+from functools import lru_cache
 from pathlib import Path
 
 
@@ -63,3 +66,18 @@ def read_jsonl(path: str | Path, repair: bool = False) -> list:
             f.flush()
             os.fsync(f.fileno())
     return records
+
+
+def file_sha256(path: str | Path) -> str:
+    """sha256 (hex) of a file's bytes, computed once per (path, size, mtime)."""
+    stat = Path(path).stat()  # FileNotFoundError names a missing checkpoint
+    return _file_sha256(str(Path(path).resolve()), stat.st_size, stat.st_mtime_ns)
+
+
+@lru_cache(maxsize=None)
+def _file_sha256(path: str, size: int, mtime_ns: int) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()

@@ -15,10 +15,10 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from functools import lru_cache
 from pathlib import Path
 from typing import Sequence
 
+from ..io import file_sha256
 from .episode import spec_key
 from .suites import networks
 
@@ -31,21 +31,6 @@ def spec_digest(spec: dict) -> str:
     decisive = {k: v for k, v in spec.items() if k not in ("trace", "backbone", "reflex")}
     decisive["networks"] = [file_sha256(path) for path in networks(spec)]
     return hashlib.sha256(json.dumps(decisive, sort_keys=True).encode()).hexdigest()[:16]
-
-
-def file_sha256(path: str | Path) -> str:
-    """sha256 (hex) of a file's bytes, computed once per (path, size, mtime)."""
-    stat = Path(path).stat()  # FileNotFoundError names a missing checkpoint
-    return _file_sha256(str(Path(path).resolve()), stat.st_size, stat.st_mtime_ns)
-
-
-@lru_cache(maxsize=None)
-def _file_sha256(path: str, size: int, mtime_ns: int) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def finished_records(out: str | Path) -> list[dict]:

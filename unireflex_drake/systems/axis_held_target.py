@@ -19,10 +19,18 @@ def axis_held_offset(target: np.ndarray, hand: np.ndarray, push: np.ndarray) -> 
     """(…, 3) Δx = max(d, 0)·push, d = (target − hand)·push: target − [Δx; 0] is held at the hand
     along the unit `push` (3,) where it is deeper (`target`, `hand` (…, POSE_DIM) or (…, 3): only
     their positions are read)."""
+    return _offset(np.asarray(target, float), np.asarray(hand, float), _unit(push))
+
+
+def _unit(push) -> np.ndarray:
     push = np.asarray(push, float)
     if push.shape != (3,) or not np.isclose(np.linalg.norm(push), 1.0):
         raise ValueError(f"push must be a unit (3,) direction, got {push!r}")
-    depth = np.einsum("...i,i->...", np.asarray(target, float)[..., :3] - np.asarray(hand, float)[..., :3], push)
+    return push
+
+
+def _offset(target: np.ndarray, hand: np.ndarray, push: np.ndarray) -> np.ndarray:
+    depth = np.einsum("...i,i->...", target[..., :3] - hand[..., :3], push)
     return np.maximum(depth, 0.0)[..., None] * push
 
 
@@ -42,13 +50,12 @@ class AxisHeldTarget(LeafSystem):
 
     def __init__(self, push: np.ndarray):
         super().__init__()
-        self._push = np.asarray(push, float)
-        axis_held_offset(np.zeros(3), np.zeros(3), self._push)  # validates `push`
+        self._push = _unit(push)  # validated once, not per step
         self._target = self.DeclareVectorInputPort("target", POSE_DIM)
         self._hand = self.DeclareVectorInputPort("tcp_pose", POSE_DIM)
         self.DeclareVectorOutputPort("target", POSE_DIM, self._calc)
 
     def _calc(self, context, output: BasicVector) -> None:
         target = self._target.Eval(context).copy()
-        target[:3] -= axis_held_offset(target, self._hand.Eval(context), self._push)
+        target[:3] -= _offset(target, self._hand.Eval(context), self._push)
         output.SetFromVector(target)

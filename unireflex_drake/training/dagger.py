@@ -58,7 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
-from unireflex_drake.evaluate.runner import file_sha256
+from unireflex_drake.io import file_sha256
 from unireflex_drake.jobs import consume, run_jobs, worker_init
 
 DAGGER_FIELDS = {"time": (), "phase": (), "keypoints": None, "x_slave": (2, 9), "x_master": (2, 9),

@@ -38,6 +38,7 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
+from unireflex_drake.io import file_sha256
 from unireflex_drake.networks.checkpoint import load_checkpoint
 from unireflex_drake.networks.reflex_checkpoint import backbone_digest, save_reflex
 from unireflex_drake.networks.reflex_gru import REFLEX_OUTPUT_DIM, REFLEX_SLICES, ReflexGRU
@@ -284,12 +285,8 @@ def train_stage2(config: Stage2Config, windows: ReflexWindows | None = None, pro
 
     # 4. model
     reflex = make_reflex(backbone, windows, config)
-    if config.init:  # the learner continued: named by content, its path may be replaced (regenerate_reflex)
-        from unireflex_drake.evaluate.runner import file_sha256
-
-        init_sha256 = file_sha256(config.init)
-    else:
-        init_sha256 = ""
+    # the learner continued is named by content: regenerate_reflex replaces the file at its path
+    init_sha256 = file_sha256(config.init) if config.init else ""
     trainable = [p for p in reflex.parameters() if p.requires_grad]
     optimizer = torch.optim.AdamW(trainable, lr=config.lr, weight_decay=config.weight_decay)
     train_ids, val_ids = windows.indices(TRAIN), windows.indices(VAL)

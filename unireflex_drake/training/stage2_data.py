@@ -145,11 +145,6 @@ def _force_scales(arrays: Mapping[str, np.ndarray], floor: float = 0.1) -> np.nd
     return scale
 
 
-# The per-window arrays of ReflexWindows (what ``concatenate`` joins).
-ARRAY_FIELDS = ("obs", "task", "pose0", "feedback", "target", "gate", "phase", "mask", "split",
-                "episode", "start", "time", "force_scale")
-
-
 @dataclass
 class ReflexWindows:
     """Dense Stage II windows of several tasks (module docstring for the fields)."""
@@ -264,7 +259,8 @@ class ReflexWindows:
             if mine != theirs:
                 raise ValueError(f"windows of (stride, chunk_samples, steps, task_names) {mine} "
                                  f"cannot join windows of {theirs}")
-        arrays = {name: np.concatenate([getattr(p, name) for p in parts]) for name in ARRAY_FIELDS}
+        per_window = [f.name for f in dataclasses.fields(cls) if f.type == "np.ndarray"]
+        arrays = {name: np.concatenate([getattr(p, name) for p in parts]) for name in per_window}
         arrays["force_scale"] = _force_scales(arrays)
         seeds: dict = {}
         for part in parts:
