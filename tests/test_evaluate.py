@@ -76,6 +76,24 @@ def test_each_suite_draws_its_cells_and_their_scenarios_load(tmp_path):
         ("dp", "wipe_incline", 2000)}
 
 
+def test_diagrams_keeps_only_the_named_rows_and_refuses_unknown_or_empty_ones():
+    plan = SuitePlan(trials=3, seed0=2500, kinds=("dp",), tasks=("flip_chip_box", "plug_charger"),
+                     diagrams=("ablation:manual", "frozen"))
+    specs = plan_specs(["ablations"], plan)
+    assert {(s["task"], s["diagram"]) for s in specs} == {("flip_chip_box", "ablation:manual"),
+                                                          ("flip_chip_box", "frozen")}
+    assert sorted(s["seed"] for s in specs if s["diagram"] == "frozen") == [2500, 2501, 2502]
+    # the same frozen episodes as the full suite's (a folder of both resumes across them)
+    full = {spec_key(s) for s in plan_specs(["ablations"], SuitePlan(trials=3, seed0=2500, kinds=("dp",),
+                                                                     tasks=("flip_chip_box",)))}
+    assert {spec_key(s) for s in specs} <= full
+    with pytest.raises(ValueError, match="ablation:stiff"):
+        SuitePlan(diagrams=("ablation:stiff",))
+    with pytest.raises(ValueError, match="no episode of the suites"):  # Table 2 has no Plug row
+        plan_specs(["ablations"], SuitePlan(trials=1, kinds=("dp",), tasks=("plug_charger",),
+                                            diagrams=("ablation:manual",)))
+
+
 def test_the_held_out_check_refuses_a_training_seed(tmp_path):
     shipped = [checkpoint_path("dp"), reflex_checkpoint_path("dp")]
     assert checkpoint_seeds(shipped[0])["wipe_curve"] == list(range(80))

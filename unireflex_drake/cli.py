@@ -207,7 +207,8 @@ def _evaluate(args) -> int:
     plan = SuitePlan(trials=args.trials, seed0=args.seed0, duration=args.duration,
                      kinds=tuple(args.kinds), tasks=tuple(args.tasks),
                      ablation_trials=args.ablation_trials, rate_trials=args.rate_trials,
-                     checkpoints=args.checkpoints, rate_reflexes=args.rate_reflexes)
+                     checkpoints=args.checkpoints, rate_reflexes=args.rate_reflexes,
+                     diagrams=tuple(args.diagrams) if args.diagrams else None)
     try:
         run = evaluate(args.suite, plan, args.out, workers=args.workers, ray_address=args.ray_address,
                        data=args.data, command=" ".join(["unireflex", *sys.argv[1:]]),
@@ -337,6 +338,9 @@ def main(argv=None) -> int:
                     choices=BACKBONES + BASELINES,
                     help="backbones (frozen and + UniReflex) and force-aware baselines (as they run)")
     ev.add_argument("--tasks", nargs="+", default=list(ALL_TASKS), choices=ALL_TASKS)
+    ev.add_argument("--diagrams", nargs="+", default=None, metavar="DIAGRAM",
+                    help="only these diagrams' episodes: frozen, unireflex, ablation:NAME "
+                         "(default: every diagram of each suite)")
     ev.add_argument("--checkpoints", default=None,
                     help="folder of {kind}.safetensors and reflex_{kind}.safetensors (default: shipped)")
     ev.add_argument("--rate-reflexes", default=None,

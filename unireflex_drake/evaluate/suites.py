@@ -69,7 +69,9 @@ class SuitePlan:
     the backbones and baselines `kinds` and `tasks` (each suite keeps those it has), the
     checkpoints in
     `checkpoints` ({kind}.safetensors, reflex_{kind}.safetensors; None: the shipped ones), and
-    for ``rates`` a folder `rate_reflexes` of reflex_{rate}hz.safetensors."""
+    for ``rates`` a folder `rate_reflexes` of reflex_{rate}hz.safetensors. `diagrams` (None:
+    all) keeps only the episodes of those diagrams (``frozen``, ``unireflex``,
+    ``ablation:NAME``), e.g. one ablation row of Table 2 on validation seeds."""
 
     trials: int = 50
     seed0: int = 2000
@@ -85,6 +87,7 @@ class SuitePlan:
     latencies: tuple[float, ...] = (0.05, 0.1, 0.3)
     traced_seeds: int = 1  # force_tracking: episodes per cell whose trace is kept
     executor: dict | None = None  # the chunk executor (EXECUTOR's keys); None: EXECUTOR
+    diagrams: tuple[str, ...] | None = None  # None: every diagram of each suite
 
     def __post_init__(self):
         if self.trials < 1 or (self.ablation_trials or 1) < 1 or (self.rate_trials or 1) < 1:
@@ -97,6 +100,12 @@ class SuitePlan:
             unknown = sorted(set(values) - set(known))
             if unknown or not values:
                 raise ValueError(f"{name} must be a non-empty subset of {known}, got {list(values)}")
+        if self.diagrams is not None:
+            known = every_diagram()
+            unknown = sorted(set(self.diagrams) - set(known))
+            if unknown or not self.diagrams:
+                raise ValueError(f"diagrams must be a non-empty subset of {known}, got "
+                                 f"{list(self.diagrams)}")
         self.executor = {**EXECUTOR, **(self.executor or {})}
         if set(self.executor) != set(EXECUTOR):
             raise ValueError(f"executor must give exactly {sorted(EXECUTOR)}, got {self.executor}")
@@ -131,6 +140,13 @@ def episode_spec(plan: SuitePlan, kind: str, task: str, seed: int, diagram: str,
             "condition": "nominal", "override": "", "executor": dict(plan.executor), **extra}
 
 
+def every_diagram() -> tuple[str, ...]:
+    """Frozen, UniReflex and UniReflex under each ``controllers.ablation`` (Table 2's rows)."""
+    from ..controllers_config import ABLATIONS
+
+    return (*DIAGRAMS, *(f"{ABLATION}{a}" for a in sorted(ABLATIONS) if a != "none"))
+
+
 def diagrams_of(kind: str) -> tuple[str, ...]:
     """The diagrams a kind runs in Table 1: frozen and UniReflex, or a baseline as it is."""
     return DIAGRAMS if kind in BACKBONES else ("frozen",)
@@ -149,12 +165,9 @@ def suite_specs(suite: str, plan: SuitePlan) -> list[dict]:
         return [episode_spec(plan, k, t, s, d) for k in plan.kinds for t in plan.tasks for s in seeds
                 for d in diagrams_of(k)]
     if suite == "ablations":
-        from ..controllers_config import ABLATIONS
-
         seeds = range(plan.seed0, plan.seed0 + (plan.ablation_trials or plan.trials))
-        diagrams = (*DIAGRAMS, *(f"{ABLATION}{a}" for a in sorted(ABLATIONS) if a != "none"))
         return [episode_spec(plan, "dp", t, s, d) for t in plan.tasks if t in SUSTAINED_TASKS
-                for s in seeds for d in diagrams]
+                for s in seeds for d in every_diagram()]
     if suite == "recovery":
         return [episode_spec(plan, k, t, s, d, condition=name, override=as_override(override(t)),
                              recovery=recovery)
@@ -202,16 +215,21 @@ def _rate_specs(plan: SuitePlan) -> list[dict]:
 def plan_specs(suites, plan: SuitePlan) -> list[dict]:
     """The specs of `suites` ("all": every suite), one per episode key: a key two suites share
     (a Peel Note episode of ``success`` and ``force_tracking``) runs once, traced if either
-    wants its trace."""
+    wants its trace; only `plan.diagrams`' episodes where it names some."""
     from .episode import spec_key
 
     names = SUITES if "all" in suites else tuple(suites)
     merged: dict[tuple, dict] = {}
     for suite in names:
         for spec in suite_specs(suite, plan):
+            if plan.diagrams is not None and spec["diagram"] not in plan.diagrams:
+                continue
             key = spec_key(spec)
             if key in merged:
                 merged[key]["trace"] = bool(merged[key].get("trace") or spec.get("trace"))
             else:
                 merged[key] = spec
+    if not merged and plan.diagrams is not None:
+        raise ValueError(f"no episode of the suites {list(names)} runs one of the diagrams "
+                         f"{list(plan.diagrams)} on the tasks {list(plan.tasks)}")
     return list(merged.values())

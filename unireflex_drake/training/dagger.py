@@ -28,7 +28,10 @@ an expert:
    DP's Phase II on every seed (70 %) at F-err 0.24 (frozen 0.55, the learned reflex 0.94);
    holding the target on the socket's axis as well (from the layout's socket pose and the
    nominal grasp) inserted 1 of the first 7 seeds against 4: the policy's grasp is not the
-   nominal one;
+   nominal one. With the simulator's true tip-to-mouth offset instead (an oracle,
+   ``benchmarks/plug_alignment_oracle.py``) it inserts 18 of 20: Plug's failures are where the
+   plug lands, 5–10 mm off a hole of 1 mm clearance, which the reflex's inputs do not locate,
+   so an expert with that offset would label what no learner here could copy;
 3. store each as a Stage II episode (``DAGGER_FIELDS``); ``Stage2Config.dagger`` trains on them
    beside the demonstrations.
 
