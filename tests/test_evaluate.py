@@ -164,8 +164,10 @@ def test_the_tables_count_and_interval_each_cell():
     assert row.startswith("| wipe_incline | board incline 25–30° (0–25°) | dp | frozen | 3 | 1 | 2/2 100 %")
     recovery = [_record("dp", "peel_note", s, "unireflex", "disturbance", disturbed=s < 2003,
                         T_rec=0.5 if s < 2002 else math.nan) for s in range(2000, 2004)]
+    recovery[3]["result"].update(safety_stops=2.0, trips=["left:ee_velocity", "right:ee_velocity"])
     (row,) = recovery_table(recovery).splitlines()[2:]
     assert "| 4 | 3 | 2/3 67 % [21, 94] | 0.50 [0.50, 0.50] |" in row
+    assert row.endswith("| 0/4 0 % [0, 49] | 0.50 (ee_velocity 2) |")  # Phase II; stops per episode
 
 
 @pytest.fixture(scope="module")

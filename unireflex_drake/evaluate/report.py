@@ -99,22 +99,26 @@ def success_table(records: Sequence[dict]) -> str:
                 reference = "unireflex" if diagram.startswith(ABLATION) else "frozen"
                 delta = (f"{100 * (rates[(diagram, 'phase_II')] - rates[(reference, 'phase_II')]):+.0f}"
                          if diagram != reference and (reference, "phase_II") in rates else "")
-                limits = defaultdict(int)
-                for r in rows:
-                    for trip in r.get("trips", []):
-                        limits[trip.split(":")[1]] += 1
-                named = ", ".join(f"{limit} {count}" for limit, count in sorted(limits.items()))
                 errors = sum("error" in r for r in rows)
                 lines.append(
                     f"| {kind} | {task} | {diagram} | {n} | {wilson(_count(rows, 'phase_I'), n)} | "
-                    f"{wilson(_count(rows, 'phase_II'), n)} | {delta} | "
-                    f"{sum(r.get('safety_stops', 0.0) for r in rows) / n:.2f}"
-                    f"{f' ({named})' if named else ''} | "
+                    f"{wilson(_count(rows, 'phase_II'), n)} | {delta} | {safe_stops(rows)} | "
                     f"{mean_interval(r.get('F_err') for r in rows)} | "
                     f"{mean_interval(r.get('contact_force_N') for r in rows)} | "
                     f"{np.mean([r.get('wall_s', np.nan) for r in rows]):.1f}"
                     f"{f' ({errors} errors)' if errors else ''} |")
     return "\n".join(lines)
+
+
+def safe_stops(rows: Sequence[dict]) -> str:
+    """Safe stops per episode of the results `rows`, with the trips per limit, e.g.
+    ``0.28 (ee_velocity 19)``."""
+    limits = defaultdict(int)
+    for r in rows:
+        for trip in r.get("trips", []):
+            limits[trip.split(":")[1]] += 1
+    named = ", ".join(f"{limit} {count}" for limit, count in sorted(limits.items()))
+    return f"{sum(r.get('safety_stops', 0.0) for r in rows) / len(rows):.2f}" + (f" ({named})" if named else "")
 
 
 def ablation_table(records: Sequence[dict]) -> str:
@@ -148,12 +152,13 @@ def ablation_table(records: Sequence[dict]) -> str:
 def recovery_table(records: Sequence[dict]) -> str:
     """Paper Table 3: per condition, backbone, task and diagram: trials, how many the
     disturbance reached, recovered (of those, Wilson 95 %), T_rec median [IQR] over the
-    recovered, Phase II."""
+    recovered, Phase II, safe stops per episode (``safe_stops``)."""
     cells = defaultdict(list)
     for e in records:
         cells[(e["condition"], e["kind"], e["task"], e["diagram"])].append(e["result"])
     lines = ["| condition | backbone | task | diagram | trials | disturbed | recovered (of disturbed) "
-             "| T_rec median [IQR] s | Phase II |", "|---|---|---|---|---|---|---|---|---|"]
+             "| T_rec median [IQR] s | Phase II | safe stops / ep. (limits) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for (condition, kind, task, diagram), rows in sorted(cells.items()):
         disturbed = [r for r in rows if r.get("disturbed")]
         t = [r["T_rec"] for r in disturbed if math.isfinite(r.get("T_rec", math.nan))]
@@ -161,7 +166,7 @@ def recovery_table(records: Sequence[dict]) -> str:
         lines.append(f"| {condition} | {kind} | {task} | {diagram} | {len(rows)} | {len(disturbed)} | "
                      f"{wilson(len(t), len(disturbed))} | "
                      f"{f'{q[1]:.2f} [{q[0]:.2f}, {q[2]:.2f}]' if q is not None else '—'} | "
-                     f"{wilson(_count(rows, 'phase_II'), len(rows))} |")
+                     f"{wilson(_count(rows, 'phase_II'), len(rows))} | {safe_stops(rows)} |")
     return "\n".join(lines)
 
 
