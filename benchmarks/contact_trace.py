@@ -6,6 +6,7 @@ the gate g, F_ref, Δx and the translational stiffness — the trace behind a Ph
     python benchmarks/contact_trace.py --task flip_chip_box --seed 2011 --kinds flow --reflex
     python benchmarks/contact_trace.py --task plug_charger --seed 2000 --kinds dp --reflex --t0 5
     python benchmarks/contact_trace.py --task flip_chip_box --seed 2000 --kinds flow forcevla
+    python benchmarks/contact_trace.py --task wipe_curve --seed 2023 --reflex --override "{tcp_bias: {enabled: true}}"
 
 Progress per task: Flip Chip Box the box's tilt [deg] (0 flat, 90 upright; a box leaning past
 upright on the wall reads below 90) and its centre (x, z) [m]; Plug Charger the plug tip in the
@@ -56,6 +57,9 @@ def main():
     parser.add_argument("--duration", type=float, default=12.0)
     parser.add_argument("--t0", type=float, default=3.0, help="first printed time [s]")
     parser.add_argument("--step", type=float, default=0.5, help="print period [s]")
+    parser.add_argument("--override", default="",
+                        help="a scenario YAML override for the episode, e.g. a recovery "
+                             "condition's '{tcp_bias: {enabled: true}}'")
     args = parser.parse_args()
 
     import torch
@@ -72,7 +76,8 @@ def main():
     files = [checkpoint_path(k) for k in args.kinds]
     files += [reflex_checkpoint_path(k) for k in args.kinds] if args.reflex else []
     check_heldout([(args.task, args.seed)], files)
-    scenario = load_scenario(f"{args.task}_demo", override=episode_override(args.seed, args.duration))
+    scenario = load_scenario(f"{args.task}_demo",
+                             override=episode_override(args.seed, args.duration, args.override))
     cfg = getattr(scenario, args.task)
     for kind in args.kinds:
         backbone = load_checkpoint(checkpoint_path(kind))
@@ -91,6 +96,9 @@ def main():
             print(f"{name}, {args.task} seed {args.seed}: Phase I {r['phase_I']:.0f}, Phase II "
                   f"{r['phase_II']:.0f}, safe stops {r.get('safety_stops', 0):.0f}; {arm} arm, "
                   f"target force {target} N")
+            for trip_arm, trip in run["safety"].items():
+                if trip is not None:
+                    print(f"  safe stop: {trip_arm} arm, {trip}")
             if "strip_bins" in r:  # a wipe: what became of each strip bin, start to end
                 legend = ", ".join(f"{c} {state}" for c, state in zip(BIN_SYMBOLS, BIN_STATES))
                 print(f"  strip bins {r['strip_bins']} ({legend}): coverage "

@@ -153,10 +153,11 @@ def test_the_tables_count_and_interval_each_cell():
     rows = [[c.strip() for c in line.split("|")[1:-1]] for line in success_table(records).splitlines()[2:]]
     assert [r[2] for r in rows] == ["frozen", "unireflex", "ablation:no_force"]
     assert rows[0][5] == "1/4 25 % [5, 70]" and rows[1][6] == "+75" and rows[2][6] == "-50"
+    records[-1]["result"].update(safety_stops=1.0, trips=["right:joint_torque"])
     table2 = ablation_table(records).splitlines()
-    assert table2[0] == "| diagram | wipe_curve | safe stops / ep. |"
-    assert table2[2].startswith("| full UniReflex | 4/4 100 % [51, 100] / 0.20 |")
-    assert table2[3].startswith("| no_force | 2/4 50 % [15, 85] / 0.40 |")
+    assert table2[0] == "| diagram | wipe_curve | safe stops / ep. (limits) |"
+    assert table2[2] == "| full UniReflex | 4/4 100 % [51, 100] / 0.20 | 0.00 |"
+    assert table2[3] == "| no_force | 2/4 50 % [15, 85] / 0.40 | 0.25 (joint_torque 1) |"
     beyond = [_record("dp", "wipe_incline", s, "frozen", "generalisation", phase_II=1.0)
               for s in range(2000, 2003)]
     beyond[0]["result"] = {"phase_I": 0.0, "phase_II": 0.0, "unreachable": "no IK"}

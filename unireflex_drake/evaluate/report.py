@@ -123,14 +123,14 @@ def safe_stops(rows: Sequence[dict]) -> str:
 
 def ablation_table(records: Sequence[dict]) -> str:
     """Paper Table 2: per diagram (rows) and sustained-contact task (columns), Phase II
-    (Wilson 95 %) / F-err against the task's target; safe stops per episode."""
+    (Wilson 95 %) / F-err against the task's target; safe stops per episode (``safe_stops``)."""
     cells = defaultdict(list)
     for e in records:
         cells[(e["diagram"], e["task"])].append(e["result"])
     tasks = [t for t in SUSTAINED_TASKS
              if any(e["task"] == t and e["diagram"].startswith(ABLATION) for e in records)]
     diagrams = ["unireflex", *sorted({e["diagram"] for e in records} - set(DIAGRAMS)), "frozen"]
-    lines = ["| diagram | " + " | ".join(tasks) + " | safe stops / ep. |",
+    lines = ["| diagram | " + " | ".join(tasks) + " | safe stops / ep. (limits) |",
              "|---|" + "---|" * (len(tasks) + 1)]
     for d in diagrams:
         rows = [r for t in tasks for r in cells.get((d, t), [])]
@@ -144,8 +144,7 @@ def ablation_table(records: Sequence[dict]) -> str:
                        f"{np.mean(f):.2f}" if rs and f else wilson(_count(rs, "phase_II"), len(rs)))
         name = d[len(ABLATION):] if d.startswith(ABLATION) else ("full UniReflex" if d == "unireflex"
                                                                   else "frozen (no reflex)")
-        lines.append(f"| {name} | " + " | ".join(out) +
-                     f" | {sum(r.get('safety_stops', 0.0) for r in rows) / len(rows):.2f} |")
+        lines.append(f"| {name} | " + " | ".join(out) + f" | {safe_stops(rows)} |")
     return "\n".join(lines)
 
 
