@@ -111,7 +111,6 @@ RANGES: tuple[tuple[str, Range | None], ...] = (
     ("*.disturbance.force", SIGNED_FORCE),
     ("*.disturbance.torque", _r(-1000, 1000, "N m")),
     ("controllers.vic.reflex_force_margin", _r(0, INF, "N")),  # inf: unbounded
-    ("controllers.vic.force_integral_gain", _r(0, 100, "1/s")),  # 0: off
     ("faults.wrench.spike_force", _r(-10_000, 10_000, "N")),
     ("faults.reflex_output.force_value", _r(-10_000, 10_000, "N")),
     ("faults.reflex_output.phi_value", _r(-1000, 1000)),

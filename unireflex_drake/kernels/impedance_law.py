@@ -1,13 +1,12 @@
 """The variable impedance law of one arm, compiled (``VariableImpedanceController`` calls it).
 
-    τ = Jᵀ(K(t)·x̃ + D(t)·ẋ̃ + g·F̂_ref [+ ξ]) + (I − Jᵀ J̄ᵀ) τ_posture − τ_g(q) [+ C(q, v)v]
+    τ = Jᵀ(K(t)·x̃ + D(t)·ẋ̃ + g·F̂_ref) + (I − Jᵀ J̄ᵀ) τ_posture − τ_g(q) [+ C(q, v)v]
 
 with x̃ the error to the target blended by g (the chunk's pose in Phase I, x_reflex in Phase II),
 K(t) = diag(k_rotational, clip((1 − g)·k_base + g·(k_min + (k_max − k_min)·Φ_K))) (paid from the
 energy tank, ``kernels/energy_tank.py``), D = 2ζ√(KΛ) with Λ = (J M⁻¹ Jᵀ)⁻¹ (``critical_damping``),
 ẋ̃ = −J v, F̂_ref = F_ref with ‖F_ref‖ ≤ force_limit, then bounded by the contact it presses on
-(``contact_bounded_force``), ξ the optional Phase II force integral along F_ref
-(``force_integral``; off by default), τ_posture = k_n (q_nominal − q) − d_n v projected into the
+(``contact_bounded_force``), τ_posture = k_n (q_nominal − q) − d_n v projected into the
 dynamically consistent null space (J̄ = M⁻¹JᵀΛ). ``command`` then hands the torque to the
 supervisor's clamp and rate limiter (``kernels/supervisor.py``).
 
@@ -33,7 +32,7 @@ LAW = Layout(k_base=3, k_rotational=3, k_rotational_request=3, k_min=1, k_max=1,
              k_upper=1, damping_ratio=1, force_limit=1, nullspace_stiffness=1,
              nullspace_damping=1, coriolis=1, q_nominal=7, tau_bound=7, damping_bound=6,
              safety=1, tank=1, tank_min_energy=1, reflex_force_bound=1, rate_step=1, period=1,
-             force_margin=1, force_integral_gain=1)
+             force_margin=1)
 # What ``command`` reports beside the command.
 OK, NON_FINITE_STATE, NON_FINITE_TARGET, DEGENERATE_TARGET = 0, 1, 2, 3
 
@@ -44,17 +43,12 @@ _NSK, _NSD = LAW.offset("nullspace_stiffness"), LAW.offset("nullspace_damping")
 _COR, _QN, _DB, _TB = LAW.offset("coriolis"), LAW.offset("q_nominal"), LAW.offset("damping_bound"), LAW.offset("tau_bound")
 _SAFE, _TANK, _TMIN = LAW.offset("safety"), LAW.offset("tank"), LAW.offset("tank_min_energy")
 _RFB, _RATE, _PER = LAW.offset("reflex_force_bound"), LAW.offset("rate_step"), LAW.offset("period")
-_MARGIN, _KI = LAW.offset("force_margin"), LAW.offset("force_integral_gain")
+_MARGIN = LAW.offset("force_margin")
 _C_TAU_REQUEST, _C_K_REQUEST, _C_K, _C_D_REQUEST = (COMMAND.offset(n) for n in ("tau_request", "k_request", "k", "d_request"))
 _C_SPEED, _C_OMEGA, _C_POSE, _C_TANK_COST = (COMMAND.offset(n) for n in ("speed", "omega", "pose", "tank_cost"))
 _C_DISSIPATED, _C_REFLEX_FAULT, _C_REFLEX_VALUE = (COMMAND.offset(n) for n in ("dissipated", "reflex_fault", "reflex_value"))
 _C_REFLEX_LIMIT, _C_BACKLOG, _C_TAU = (COMMAND.offset(n) for n in ("reflex_limit", "backlog", "tau"))
-_C_FORCE_ERROR, _C_XI = COMMAND.offset("force_error"), COMMAND.offset("force_integral")
 _S_HOLD, _S_ENERGY, _S_K = SUPERVISOR.offset("hold"), SUPERVISOR.offset("energy"), SUPERVISOR.offset("k")
-_S_XI = SUPERVISOR.offset("force_integral")
-# Below this ‖F_ref‖ [N] the reflex asks for no press and F_ref gives no direction to regulate
-# along: the force integral then fades (``force_integral``).
-FORCE_DIRECTION_FLOOR = 0.5
 
 
 @njit(cache=True)
@@ -116,66 +110,6 @@ def contact_bounded_force(F, contact_force, margin, out):
     for i in range(3):
         r = -contact_force[i]
         out[i] = min(max(F[i], min(0.0, r) - margin), max(0.0, r) + margin)
-
-
-@njit(cache=True)
-def force_integral(law, g, F_ref, F_hat, contact_force, xi, applied, xi_next):
-    """The Phase II force integral ξ (3, world frame) of parallel force/position control
-    (Chiaverini and Sciavicco, "The parallel approach to force/position control of robotic
-    manipulators", T-RA 1993), along F_ref's direction n, for an arm in Phase II (g > 0).
-    Writes the force it adds into `applied` (3,) and ξ after this step into `xi_next` (3,);
-    returns e = g·min(‖F_ref‖, force_limit) − the hand's press along n (−n·``contact_force``).
-    ξ grows by period·k_I·e·n per step.
-
-    What it was tried for (Plug Charger's trace, DP seed 2001): K·x̃ + F_ref only equals the
-    demonstrations' press where the chunk's target is where their master was, Δx past the
-    surface. A chunk that plans an insertion while the plug sits on the socket's face puts its
-    target ~12 mm past the face: the spring then presses 17–24 N against F_ref's 2–8 N (K_z
-    1250–1390 N/m), and the face's friction holds the plug the chunk must slide onto the
-    hole. The integral takes the excess away (or adds a missing press) over ≈ 1/k_I, so the
-    press along n tends to the reflex's own g·‖F_ref‖ and the other directions stay the
-    spring's. Measured in the loop (README, Known limitations) it does worse — the plug skids
-    off the face, the wipes press below their target — so it is off by default.
-
-    The press it adds along n is bounded as F̂'s is (``contact_bounded_force``: F̂ and ξ
-    together lead the reaction by at most g·margin); an e > 0 is not integrated while that
-    bound holds (anti-windup). ‖ξ‖ ≤ force_limit. Below FORCE_DIRECTION_FLOOR there is no n:
-    ξ fades by a factor 1 − period·k_I per step. k_I = 0 (``VicParams.force_integral_gain``'s
-    default) is the paper's law: ξ = 0."""
-    applied[:] = 0.0
-    xi_next[:] = 0.0
-    rate = law[_PER] * law[_KI]
-    if not rate > 0.0:
-        return 0.0
-    norm = math.sqrt(F_ref[0] * F_ref[0] + F_ref[1] * F_ref[1] + F_ref[2] * F_ref[2])
-    if norm < FORCE_DIRECTION_FLOOR:
-        for i in range(3):
-            applied[i] = xi[i]
-            xi_next[i] = (1.0 - min(rate, 1.0)) * xi[i]
-        return 0.0
-    n = np.empty(3)
-    pressed, along, excess = 0.0, 0.0, 0.0
-    for i in range(3):
-        n[i] = F_ref[i] / norm
-        pressed -= n[i] * contact_force[i]
-        along += n[i] * F_hat[i]
-        excess += n[i] * xi[i]
-    error = g * min(norm, law[_FLIM]) - pressed
-    saturated = False
-    if math.isfinite(law[_MARGIN]):
-        excess -= max(max(0.0, pressed) + g * law[_MARGIN] - along, 0.0)
-        saturated = excess > 0.0
-    step = 0.0 if saturated and error > 0.0 else rate * error
-    size = 0.0
-    for i in range(3):
-        applied[i] = xi[i] - (excess * n[i] if saturated else 0.0)
-        xi_next[i] = xi[i] + step * n[i]
-        size += xi_next[i] * xi_next[i]
-    size = math.sqrt(size)
-    if size > law[_FLIM]:
-        for i in range(3):
-            xi_next[i] *= law[_FLIM] / size
-    return error
 
 
 @njit(cache=True)
@@ -298,13 +232,6 @@ def command(chain, law, x, target, gate, x_reflex, F_ref, Phi_K, contact_force, 
             contact_bounded_force(F_hat, contact_force, g * law[_MARGIN], F_hat)
         for i in range(3):
             F[3 + i] += F_hat[i]
-        if not tripped:  # the integral of a held safe stop is 0 (out[] starts at 0)
-            xi_applied = np.empty(3)
-            out[_C_FORCE_ERROR] = force_integral(law, g, F_ref, F_hat, contact_force,
-                                                 supervisor[_S_XI:_S_XI + 3], xi_applied,
-                                                 out[_C_XI:_C_XI + 3])
-            for i in range(3):
-                F[3 + i] += xi_applied[i]
         if law[_SAFE] > 0.5:
             worst = Phi_K[0]
             for i in range(1, 3):

@@ -24,8 +24,7 @@ SUPERVISOR = Layout(primed=1,  # 1.0 once the first update has run (the limiter 
                     speed_time=1,  # how long a TCP speed has exceeded its bound [s]
                     hold=9,  # the TCP pose latched at the trip: the safe stop's target
                     energy=1,  # tank energy [J]
-                    k=3,  # translational stiffness of the last step (the tank's k⁻) [N/m]
-                    force_integral=3)  # ξ, the Phase II force integral along F_ref (world) [N]
+                    k=3)  # translational stiffness of the last step (the tank's k⁻) [N/m]
 # The ``command`` port: the law's requests, which the supervisor checks, and the torque out.
 COMMAND = Layout(tau_request=7,  # τ of the law before any clamp [N m]
                  k_request=6,  # requested diag K [rotational (3); translational (3)], unbounded
@@ -36,8 +35,6 @@ COMMAND = Layout(tau_request=7,  # τ of the law before any clamp [N m]
                  tank_cost=1, dissipated=1,  # this step's stiffness energy cost, damping loss [J]
                  reflex_fault=1, reflex_value=1, reflex_limit=1,  # reflex output fault: flag, value, bound
                  backlog=1,  # max |clamped τ − output τ|: how far the rate limiter lags [N m]
-                 force_error=1,  # g‖F_ref‖ − the press along F_ref (0 out of Phase II) [N]
-                 force_integral=3,  # ξ after this step (impedance_law.force_integral) [N]
                  tau=7)  # the torque output: clamped, rate limited [N m]
 # The safe stop's record (``safety_limits.decode_status``); ``tripped`` is its own state group.
 TRIP = Layout(code=1, time=1, value=1, threshold=1, index=1)
@@ -51,7 +48,6 @@ JOINT_TORQUE, TORQUE_RATE, CARTESIAN_FORCE, EE_VELOCITY, STIFFNESS, DAMPING, REF
 _S_PRIMED, _S_TAU, _S_HOLD = SUPERVISOR.offset("primed"), SUPERVISOR.offset("tau"), SUPERVISOR.offset("hold")
 _S_FORCE_TIME, _S_CLAMP_TIME = SUPERVISOR.offset("force_time"), SUPERVISOR.offset("clamp_time")
 _S_SPEED_TIME, _S_ENERGY, _S_K = SUPERVISOR.offset("speed_time"), SUPERVISOR.offset("energy"), SUPERVISOR.offset("k")
-_S_XI, _XI = SUPERVISOR.offset("force_integral"), COMMAND.offset("force_integral")
 _M_SAFETY, _M_TANK, _M_PERIOD = LIMITS.offset("safety"), LIMITS.offset("tank"), LIMITS.offset("period")
 _M_JOINT_TORQUE, _M_TAU_BOUND = LIMITS.offset("joint_torque"), LIMITS.offset("tau_bound")
 _M_TORQUE_RATE, _M_SATURATION_WINDOW = LIMITS.offset("torque_rate"), LIMITS.offset("saturation_window")
@@ -160,6 +156,4 @@ def update(limits, supervisor, tripped, c, wrench, t, supervisor_out, trip_out):
         s[_S_K:_S_K + 3] = c[k_at + 3:k_at + 6]
     s[_S_PRIMED] = 1.0
     s[_S_TAU:_S_TAU + 7] = c[tau_at:tau_at + 7]
-    for i in range(3):  # the force integral: 0 once the safe stop holds
-        s[_S_XI + i] = 0.0 if tripped or tripped_now else c[_XI + i]
     return tripped_now

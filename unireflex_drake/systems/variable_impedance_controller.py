@@ -39,11 +39,6 @@ class VicParams:
     # g·F_ref may lead the reaction it presses against (the ``contact_force`` input) by at most
     # this per world axis [N] (``kernels.impedance_law.contact_bounded_force``); inf: unbounded.
     reflex_force_margin: float = 2.0
-    # k_I [1/s] of the optional Phase II force integral along F_ref, which makes the press
-    # along F_ref tend to g·‖F_ref‖ over ≈ 1/k_I (``kernels.impedance_law.force_integral``;
-    # needs a supervised VIC: ξ is its state). 0: off, the paper's law. Measured worse in the
-    # loop (README, Known limitations: Plug Charger); kept so that result can be rerun.
-    force_integral_gain: float = 0.0
     # Joint torques are clamped to ± this fraction of the Panda's torque limits.
     torque_limit_scale: float = 1.0
     # Null-space posture stiffness [N m/rad] and damping [N m s/rad].
@@ -70,7 +65,6 @@ class VicParams:
             (self.damping_ratio >= 0, "damping_ratio", ">= 0"),
             (self.force_limit >= 0, "force_limit", ">= 0 N"),
             (self.reflex_force_margin >= 0, "reflex_force_margin", ">= 0 N (inf: unbounded)"),
-            (0 <= self.force_integral_gain < math.inf, "force_integral_gain", "finite and >= 0 1/s"),
             (0 < self.torque_limit_scale <= 1, "torque_limit_scale", "in (0, 1]"),
             (self.nullspace_stiffness >= 0 and self.nullspace_damping >= 0, "nullspace gains",
              ">= 0"),
@@ -122,10 +116,6 @@ class ImpedanceLaw(LeafSystem):
         if self._supervised and not (period is not None and math.isfinite(period) and period > 0):
             raise ValueError(f"{name}: a supervised VIC (safety limits or an energy tank) needs "
                              f"period = the plant step > 0 s, got {period!r}")
-        if params.force_integral_gain > 0 and not self._supervised:
-            raise ValueError(f"{name}: vic.force_integral_gain = {params.force_integral_gain} "
-                             f"1/s needs a supervised VIC (safety limits or an energy tank: the "
-                             f"integral is the supervisor's state); set it to 0 or enable them")
         self._chain = serial_chain(control_plant, tcp_frame).packed()
         self._law, self._limits = self._gains(params, np.asarray(q_nominal, float).reshape(7),
                                               period)
@@ -137,9 +127,7 @@ class ImpedanceLaw(LeafSystem):
         self._Phi_K = self.DeclareVectorInputPort("Phi_K", 3)
         self._gate = self.DeclareVectorInputPort("gate", 1)
         self._contact_force = self.DeclareVectorInputPort("contact_force", 3)
-        # Phase II reads the contact force for F̂'s bound and for the force integral.
-        self._reads_contact = (math.isfinite(params.reflex_force_margin)
-                               or params.force_integral_gain > 0)
+        self._bounded = math.isfinite(params.reflex_force_margin)
         inputs = {port.ticket() for port in (self._state, self._pose_target, self._x_reflex,
                                              self._F_ref, self._Phi_K, self._gate,
                                              self._contact_force)}
@@ -198,8 +186,7 @@ class ImpedanceLaw(LeafSystem):
                       tank_min_energy=self._tank.min_energy if self._tank is not None else 0.0,
                       reflex_force_bound=s.cartesian_force if s is not None else math.inf,
                       rate_step=s.torque_rate * period if s is not None else math.inf,
-                      period=period or 0.0, force_margin=p.reflex_force_margin,
-                      force_integral_gain=p.force_integral_gain)
+                      period=period or 0.0, force_margin=p.reflex_force_margin)
         for name, value in values.items():
             law[LAW.at(name)] = value
         law[LAW.q_nominal] = q_nominal
@@ -244,14 +231,13 @@ class ImpedanceLaw(LeafSystem):
         x_reflex, F_ref, Phi_K = ((self._x_reflex.Eval(context), self._F_ref.Eval(context),
                                    self._Phi_K.Eval(context)) if g > 0.0 else self._NO_REFLEX)
         contact = self._NO_FORCE
-        if g > 0.0 and self._reads_contact:
+        if g > 0.0 and self._bounded:
             if not self._contact_force.HasValue(context):
                 raise RuntimeError(
                     f"{self._label}: input port 'contact_force' is not connected; with "
-                    f"vic.reflex_force_margin = {self._params.reflex_force_margin} N and "
-                    f"vic.force_integral_gain = {self._params.force_integral_gain} 1/s the "
-                    f"Phase II force reads it (wire the gate's contact_force, or set the "
-                    f"margin to inf and the gain to 0)")
+                    f"vic.reflex_force_margin = {self._params.reflex_force_margin} N the Phase II "
+                    f"force is bounded by it (wire the gate's contact_force, or set the margin "
+                    f"to inf)")
             contact = self._contact_force.Eval(context)
         if self._supervised:
             s = context.get_discrete_state(self._s).get_value()
@@ -293,10 +279,7 @@ class VariableImpedanceController(Diagram):
     is clamped to ``force_limit``, then bounded by the ``contact_force`` input (3, world frame:
     what the environment exerts on the hand, the held load taken out — the gate's
     ``contact_force``): it may lead that reaction by ``reflex_force_margin`` per axis, never
-    push into free space (``kernels.impedance_law.contact_bounded_force``). With
-    ``force_integral_gain`` k_I > 0 (supervised only) a Phase II force integral ξ along F_ref
-    is added (``kernels.impedance_law.force_integral``: the press along F_ref tends to
-    g·‖F_ref‖ over ≈ 1/k_I; reset to 0 whenever g = 0 or the safe stop holds). τ_null pulls to ``q_nominal`` in the dynamically consistent
+    push into free space (``kernels.impedance_law.contact_bounded_force``). τ_null pulls to ``q_nominal`` in the dynamically consistent
     null space; torques are clamped to the Panda's limits. The law is the compiled
     ``kernels.impedance_law.command``, on the arm's kinematics and dynamics read once from
     `control_plant` (``kernels.serial_chain``): no call into a plant Context at run time.
