@@ -32,7 +32,7 @@ class ReactiveChunkPolicy(ChunkPolicy):
       (j − 1) periods after the observation. That is kept on purpose: the pose target heads
       for waypoint j from one period before its time, so the wrench of waypoint j's own time
       (training's input) is not yet measured when it must be known (the RDP-style rows of
-      ``docs/results/baselines_20/`` are measured under it).
+      ``docs/results/baselines_current_50/`` are measured under it).
 
     State (besides ChunkPolicy's): the decoder inputs u (T·H) of the active and the pending
     chunk, and the last waypoint decoded. z is the decoder's W_out input as decoded so far —
