@@ -41,7 +41,12 @@ def test_a_killed_worker_costs_one_attempt_and_nothing_else(tmp_path):
     assert {o.key: o.value[0] for o in outcomes} == {x: x * x for x in range(6)}
     retried = {o.key for o in outcomes if o.attempts > 1}
     assert {2, 4} <= retried and len(retried) <= 4  # the dead worker's job (and its neighbour)
-    assert all(o.attempts <= 2 for o in outcomes)
+    # A job is rerun once per death it was in flight for, and suspects then run alone, so a
+    # healthy job is in flight for at most one death. A dying job may also be in flight, not
+    # yet started, when the other one dies: one rerun for that, one for its own death.
+    attempts = {o.key: o.attempts for o in outcomes}
+    assert all(attempts[x] <= 2 for x in (0, 1, 3, 5)) and attempts[2] <= 3 and attempts[4] <= 3
+    assert sum(attempts.values()) <= 6 + 2 * 2  # each of the 2 deaths reruns <= 2 jobs
     assert (tmp_path / "died_2").exists() and (tmp_path / "died_4").exists()
 
 
