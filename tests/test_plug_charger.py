@@ -8,7 +8,8 @@ from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from unireflex_drake.scenario import load_scenario
 from unireflex_drake.tasks import make_task_layout
 from unireflex_drake.tasks.plug_charger import (PlugChargerConfig, charger_in_socket_frame,
-                                                inserted, phase_one_success, phase_two_success)
+                                                inserted, phase_one_success, phase_two_success,
+                                                success)
 from unireflex_drake.teleop import run_demonstration
 from unireflex_drake.teleop.demonstration import EPISODE_FIELDS, PHASE_I, PHASE_II, RETREAT
 
@@ -79,6 +80,28 @@ def test_clear_failures(case):
     else:
         path, held = [at()] * 5, np.zeros(5)  # never inserted by the hand
     assert not phase_two_success(CFG, keypoints(path), held)
+
+
+def _episode(path, held) -> dict:
+    """An episode's arrays for `success`: lifted off the table first, then `path` in S."""
+    kp = np.concatenate([on_table(0.08), keypoints(path)])
+    held = np.r_[np.ones(3), held]
+    return {"keypoints_true": kp, "gripper": np.c_[1.0 - held, held],
+            "object_contact_forces": np.zeros((len(kp), 6))}
+
+
+def test_the_record_tells_a_plug_let_go_on_the_mouth_from_one_pushed_home():
+    on_mouth = [at(0.0003, -0.0004, 0.002)] * 3  # 0.5 mm off the axis, 2 mm into the mouth
+    pushed = success(CFG, _episode(on_mouth + [at(0.0003, -0.0004)] * 2, np.ones(5)), None)
+    assert pushed["phase_I"] == pushed["phase_II"] == 1.0 and pushed["dropped_in"] == 0.0
+    dropped = success(CFG, _episode(on_mouth + [at(0.0003, -0.0004)] * 2, [1, 1, 1, 0, 0]), None)
+    assert dropped["phase_I"] == 1.0 and dropped["phase_II"] == 0.0 and dropped["dropped_in"] == 1.0
+    assert dropped["insertion_depth"] == pytest.approx(L / CFG.socket_depth)
+    assert dropped["tip_offset_mm"] == pytest.approx(0.5)
+    on_face = success(CFG, _episode([at(0.009, -0.003, 0.0)] * 5, np.ones(5)), None)
+    assert on_face["phase_II"] == on_face["dropped_in"] == 0.0
+    assert on_face["tip_offset_mm"] == pytest.approx(np.hypot(9.0, 3.0))
+    assert on_face["insertion_depth"] == pytest.approx(0.0, abs=1e-12)
 
 
 def test_layouts_stay_in_their_documented_ranges():

@@ -356,12 +356,19 @@ def phase_two_success(cfg: PlugChargerConfig, keypoints_true: np.ndarray, held: 
 
 def success(cfg: PlugChargerConfig, arrays: dict, layout: TaskLayout) -> dict[str, float]:
     """Phase I (lift) and Phase II (plug, counted only after a lift) from an episode's arrays,
-    with the final insertion depth (share of socket_depth) and the peak charger–socket force."""
-    kp, held = arrays["keypoints_true"], arrays["gripper"][:, 1]
+    with what tells a failed plug's end apart: the final insertion depth (share of
+    socket_depth), the tip's final distance from the hole's axis (`tip_offset_mm`: on the face,
+    skewed in the mouth or beside the socket), whether it was `dropped_in` (inserted at the end
+    but at no sample while held: the hand let go of a plug on the mouth), and the peak
+    charger–socket force."""
+    kp, held = arrays["keypoints_true"], np.asarray(arrays["gripper"])[:, 1]
     lifted = phase_one_success(cfg, kp, held)
     tip, _ = charger_in_socket_frame(kp[-1:])
+    ok = inserted(cfg, kp)
     force = np.linalg.norm(np.asarray(arrays["object_contact_forces"])[:, :3], axis=1)
     return {"phase_I": float(lifted),
             "phase_II": float(lifted and phase_two_success(cfg, kp, held)),
             "insertion_depth": float(-tip[0, 2] / cfg.socket_depth),
+            "tip_offset_mm": float(1e3 * np.hypot(tip[0, 0], tip[0, 1])),
+            "dropped_in": float(ok[-1] and not np.any(ok & (held > 0.5))),
             "max_contact_force_N": float(force.max()) if len(force) else 0.0}
